@@ -1,0 +1,19 @@
+"""`gcs-assign status`: show the state of a running station (vehicles, goals, link counters)."""
+
+from __future__ import annotations
+
+import argparse
+
+from gcs_assign.commands import not_built
+
+DESCRIPTION = "Show the state of a running station (vehicles, goals, link counters)."
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Declare this subcommand's arguments."""
+    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Not built yet: exits 2 with a one-line message."""
+    return not_built("status", 5)
