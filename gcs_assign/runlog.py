@@ -572,6 +572,8 @@ def _rows(chunk: Any) -> list[dict[str, Any]]:
 
 def _read(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, Any]]:
     """All (entity, row) pairs of the file's first recording, in logging order, plus file info."""
+    if path.is_dir():
+        raise RunLogError(f"{path}: is a directory, not an .rrd file")
     if not path.is_file():
         raise RunLogError(f"{path}: no such file")
     with warnings.catch_warnings(record=True) as caught:
@@ -587,6 +589,7 @@ def _read(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, Any]]
             raise
         except Exception as exc:  # rerun raises RuntimeError / ValueError / OSError for bad files
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            reason = reason.replace(f"Failed to read RRD file at {path}: ", "")
             raise RunLogError(f"{path}: not a readable .rrd recording ({reason})") from None
     info["complete"] = not any("no footer" in str(w.message) for w in caught)
     pairs: list[tuple[str, dict[str, Any]]] = []

@@ -1,19 +1,81 @@
-"""`gcs-assign status`: show the state of a running station (vehicles, goals, link counters)."""
+"""`gcs-assign status`: show the state of a running station (vehicles, goals, link) through its control API."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+from typing import Any
 
-from gcs_assign.commands import not_built
+from gcs_assign.cli import CommandError
+from gcs_assign.commands.goals import add_endpoint_options, format_goals
+from gcs_assign.control import ControlError, resolve_client
 
-DESCRIPTION = "Show the state of a running station (vehicles, goals, link counters)."
+DESCRIPTION = "Show the state of a running station: vehicles, goals and link counters."
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Declare this subcommand's arguments."""
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    """Declare `status [--json]` and the endpoint options."""
+    parser.add_argument("--json", action="store_true", help="print the raw GET /status document")
+    add_endpoint_options(parser)
+
+
+def _num(value: Any, fmt: str) -> str:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        return "-"
+    return format(value, fmt)
+
+
+def _assignment(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return "none" if value == 0 else f"goal {value}"
+    return str(value)
+
+
+def format_status(status: dict[str, Any]) -> str:
+    """Human-readable status: a vehicle table, the goals table and the link counters."""
+    out = []
+    head = [f"{k} {status[k]}" for k in ("station", "sim_time_s", "decision_epoch") if k in status]
+    if head:
+        out.append("  ".join(head))
+    vehicles = status.get("vehicles") or {}
+    out.append(
+        f"{'sysid':>5}  {'soc':>5}  {'range':<8}  {'fault':>5}  {'avail':<5}  {'region':>6}  "
+        f"{'assignment':<10}  {'hb age':>7}"
+    )
+    for key in sorted(vehicles, key=lambda k: int(k) if str(k).isdigit() else 10**9):
+        v = vehicles[key] if isinstance(vehicles[key], dict) else {}
+        flags = v.get("range_flags")
+        flags_text = "".join(str(int(bool(f))) for f in flags) if isinstance(flags, list) else "-"
+        age = _num(v.get("last_heartbeat_age_s"), ".1f")
+        out.append(
+            f"{key!s:>5}  {_num(v.get('soc'), '.2f'):>5}  {flags_text:<8}  {v.get('fault_index', '-')!s:>5}  "
+            f"{'yes' if v.get('available') else 'no':<5}  {v.get('region', '-')!s:>6}  "
+            f"{_assignment(v.get('assignment')):<10}  {age + ' s' if age != '-' else '-':>7}"
+        )
+    if not vehicles:
+        out.append("  (no vehicles heard yet)")
+    goals = status.get("goals")
+    if isinstance(goals, list):
+        out.append("")
+        out.append(format_goals(goals))
+    link = status.get("link")
+    if isinstance(link, dict):
+        rejected = link.get("rejected") if isinstance(link.get("rejected"), dict) else {}
+        parts = ", ".join(f"{k} {v}" for k, v in rejected.items())
+        out.append("")
+        out.append(f"link: received {link.get('received', '-')}; rejected: {parts or '-'}")
+    return "\n".join(out)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Not built yet: exits 2 with a one-line message."""
-    return not_built("status", 5)
+    """Fetch GET /status and print it as a table (or JSON with --json)."""
+    try:
+        client = resolve_client(args.control, args.token, state_dir=args.state_dir, timeout=args.timeout)
+        status = client.get_status()
+    except ControlError as exc:
+        raise CommandError(str(exc)) from None
+    print(json.dumps(status, indent=2) if args.json else format_status(status))
+    return 0
