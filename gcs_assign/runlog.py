@@ -61,7 +61,13 @@ def _colour(sysid: int) -> tuple[int, int, int]:
 
 
 def _flat_earth(origin: LatLon) -> Callable[[float, float], tuple[float, float]]:
-    """Return lat/lon -> (east_m, north_m) about `origin` (equirectangular, as gcs_assign.geo's flat earth)."""
+    """Return lat/lon -> (east_m, north_m) about `origin`: gcs_assign.geo's tangent plane, else equirectangular."""
+    try:
+        from gcs_assign.geo import LocalFrame
+
+        return LocalFrame(float(origin[0]), float(origin[1])).to_en
+    except (ImportError, AttributeError, TypeError, ValueError):
+        pass
     lat0, lon0 = math.radians(origin[0]), math.radians(origin[1])
     radius = 6_371_000.0
     cos0 = math.cos(lat0)
@@ -614,6 +620,13 @@ def _read(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, Any]]
 def summarise(path: str | Path) -> dict[str, Any]:
     """Read a recording back: decisions, uploads, goals achieved, fault changes, per-vehicle figures, sim time."""
     pairs, info = _read(Path(path))
+    try:
+        return _summarise(pairs, info)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        raise RunLogError(f"{path}: unexpected content in the recording ({type(exc).__name__}: {exc})") from None
+
+
+def _summarise(pairs: list[tuple[str, dict[str, Any]]], info: dict[str, Any]) -> dict[str, Any]:
     decisions: list[dict[str, Any]] = []
     uploads: list[dict[str, Any]] = []
     goal_events: list[dict[str, Any]] = []

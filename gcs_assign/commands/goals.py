@@ -50,9 +50,11 @@ def format_goals(goals: list[dict[str, Any]]) -> str:
     lines = [f"{'goal':>4}  {'region':>6}  {'priority':<8}  {'achieved':<8}  assigned"]
     for g in goals:
         assigned = g.get("assigned_to")
+        done = g.get("achieved")
+        done_text = ("yes" if done else "no") if isinstance(done, bool) or done is None else f"{done}x"
         lines.append(
             f"{g.get('id', '?')!s:>4}  {g.get('region', '-')!s:>6}  {g.get('priority', '?')!s:<8}  "
-            f"{'yes' if g.get('achieved') else 'no':<8}  {'-' if assigned is None else f'UAV {assigned}'}"
+            f"{done_text:<8}  {'-' if assigned is None else f'UAV {assigned}'}"
         )
     return "\n".join(lines)
 
