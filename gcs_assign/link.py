@@ -1,0 +1,822 @@
+"""MAVLink link for the station: own identity, per-sysid address pinning, unicast send, GCS heartbeat, counters.
+
+The Link parses every frame itself (one pymavlink parser per datagram or per stream peer), so each frame is
+attributed to the address it came from, and it writes each vehicle's traffic to that vehicle's pinned address only.
+See docs/link.md for the behaviour and the hooks the reliability/security layer uses.
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import os
+import socket
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+Addr = tuple[str, int] | str
+"""A peer address: (host, port) for UDP and TCP-server peers, a URL-like string for single-peer streams."""
+
+DEFAULT_SYSID = 254
+DEFAULT_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191: beside QGC (255/190), not instead of it
+HEARTBEAT_INTERVAL_S = 1.0
+UDP_MAX = 65535
+_HEADER_MIN = mavlink.HEADER_LEN_V1 + 2  # the parser's idle expected_length
+
+REJECT_KEYS = (
+    "unsigned",
+    "bad_signature",
+    "unknown_sysid",
+    "malformed",
+    "address_conflict",
+    "unknown_msgid",
+    "filtered",
+)
+
+
+class LinkError(Exception):
+    """The link could not be opened (bad URL, port in use, missing serial support)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """One accepted frame: source sysid/compid, the decoded message, the source address, wall time of receipt."""
+
+    sysid: int
+    compid: int
+    msg: Any
+    addr: Addr
+    time: float
+
+
+@dataclass(frozen=True, slots=True)
+class FrameInfo:
+    """What the accept hook sees for each decoded frame, before address pinning."""
+
+    sysid: int
+    compid: int
+    msgid: int
+    msg: Any
+    addr: Addr
+    time: float
+    raw: bytes
+    mavlink_version: int
+    signed: bool
+    pinned_addr: Addr | None
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEvent:
+    """An alarm or state change on the link (address conflict, re-pin, peer closed, transport up/down)."""
+
+    time: float
+    kind: str
+    sysid: int | None
+    addr: Addr | None
+    pinned_addr: Addr | None
+    detail: str
+
+
+AcceptHook = Callable[[FrameInfo], "bool | str"]
+"""Return True to accept, False to reject as "filtered", or a string naming the rejected-counter key."""
+
+
+class Transport(Protocol):
+    """Byte transport under the Link: datagrams (one parse per datagram) or streams (a parser per peer)."""
+
+    stream: bool
+
+    def recv(self) -> tuple[bytes, Addr] | None:
+        """Return one pending chunk and its source, or None when nothing is pending (never blocks)."""
+        ...
+
+    def send(self, data: bytes, addr: Addr) -> bool:
+        """Write one frame to addr; False when it could not be written."""
+        ...
+
+    def default_destinations(self) -> list[Addr]:
+        """Where heartbeats go before any peer is known (the udpout/tcp destination)."""
+        ...
+
+    def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
+        """Housekeeping (reconnects, accepts); returns (kind, addr, detail) events such as peer_closed."""
+        ...
+
+    def close(self) -> None:
+        """Release the sockets."""
+        ...
+
+
+def format_addr(addr: Addr | None) -> str:
+    """Addresses as text for logs and JSON."""
+    if addr is None:
+        return "-"
+    if isinstance(addr, tuple):
+        return f"{addr[0]}:{addr[1]}"
+    return str(addr)
+
+
+# --------------------------------------------------------------------------------------------- transports
+
+
+class MemoryTransport:
+    """In-process datagram transport for tests: inject() frames from a fake address, read .sent back."""
+
+    stream = False
+
+    def __init__(self, destinations: Iterable[Addr] = ()) -> None:
+        self.inbox: collections.deque[tuple[bytes, Addr]] = collections.deque()
+        self.sent: list[tuple[bytes, Addr]] = []
+        self._destinations = list(destinations)
+        self.closed = False
+
+    def inject(self, data: bytes, addr: Addr) -> None:
+        """Queue one datagram as if it arrived from addr."""
+        self.inbox.append((bytes(data), addr))
+
+    def recv(self) -> tuple[bytes, Addr] | None:
+        """Pop the next injected datagram."""
+        return self.inbox.popleft() if self.inbox else None
+
+    def send(self, data: bytes, addr: Addr) -> bool:
+        """Record the frame."""
+        self.sent.append((bytes(data), addr))
+        return True
+
+    def default_destinations(self) -> list[Addr]:
+        """Configured default destinations."""
+        return list(self._destinations)
+
+    def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
+        """Nothing to maintain."""
+        return []
+
+    def close(self) -> None:
+        """Mark closed."""
+        self.closed = True
+
+
+class UdpTransport:
+    """UDP over a pymavlink mavudp socket; reads with recvfrom and writes with sendto to an explicit address."""
+
+    stream = False
+
+    def __init__(self, conn: Any) -> None:
+        self.conn = conn
+        self.sock: socket.socket = conn.port
+        self._dest: list[Addr] = []
+        if not conn.udp_server:
+            host, port = conn.destination_addr
+            try:
+                host = socket.gethostbyname(host)
+            except OSError as exc:
+                raise LinkError(f"cannot resolve {host}: {exc}") from exc
+            self._dest = [(host, int(port))]
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """The bound local (host, port); useful with port 0."""
+        return self.sock.getsockname()
+
+    def recv(self) -> tuple[bytes, Addr] | None:
+        """One datagram or None."""
+        try:
+            data, addr = self.sock.recvfrom(UDP_MAX)
+        except BlockingIOError:
+            return None
+        except OSError as exc:
+            if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return None
+            raise
+        return data, (addr[0], addr[1])
+
+    def send(self, data: bytes, addr: Addr) -> bool:
+        """sendto the given address (never to every peer)."""
+        if not isinstance(addr, tuple):
+            return False
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:
+            return False
+        return True
+
+    def default_destinations(self) -> list[Addr]:
+        """The udpout/udpbcast destination, none for udpin."""
+        return list(self._dest)
+
+    def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
+        """Nothing to maintain for UDP."""
+        return []
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.sock.close()
+
+
+class StreamTransport:
+    """Any single-peer pymavlink mavfile (serial): reads with recv(n), writes with write()."""
+
+    stream = True
+
+    def __init__(self, conn: Any, addr: str) -> None:
+        self.conn = conn
+        self.addr = addr
+
+    def recv(self) -> tuple[bytes, Addr] | None:
+        """Whatever bytes are available."""
+        data = self.conn.recv(4096)
+        if not data:
+            return None
+        return (data.encode("latin-1") if isinstance(data, str) else bytes(data)), self.addr
+
+    def send(self, data: bytes, addr: Addr) -> bool:
+        """Write to the one peer."""
+        try:
+            self.conn.write(data)
+        except OSError:
+            return False
+        return True
+
+    def default_destinations(self) -> list[Addr]:
+        """The one peer."""
+        return [self.addr]
+
+    def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
+        """Nothing to maintain."""
+        return []
+
+    def close(self) -> None:
+        """Close the device."""
+        self.conn.close()
+
+
+class TcpClientTransport:
+    """TCP client with non-blocking reconnect (pymavlink's mavtcp blocks and prints on EOF)."""
+
+    stream = True
+
+    def __init__(self, host: str, port: int, connect_timeout_s: float = 2.0, retry_s: float = 1.0) -> None:
+        self.host, self.port = host, port
+        self.addr = f"tcp:{host}:{port}"
+        self.retry_s = retry_s
+        self.sock: socket.socket | None = None
+        self.connected = False
+        self._connecting = False
+        self._next_try = 0.0
+        try:
+            sock = socket.create_connection((host, port), timeout=connect_timeout_s)
+        except OSError:
+            sock = None
+        if sock is not None:
+            self._adopt(sock)
+
+    def _adopt(self, sock: socket.socket) -> None:
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock, self.connected, self._connecting = sock, True, False
+
+    def _drop(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+        self.sock, self.connected, self._connecting = None, False, False
+
+    def recv(self) -> tuple[bytes, Addr] | None:
+        """Available bytes, or None; EOF/reset drops the connection (maintain reconnects)."""
+        if not self.connected or self.sock is None:
+            return None
+        try:
+            data = self.sock.recv(4096)
+        except BlockingIOError:
+            return None
+        except OSError:
+            self._drop()
+            return None
+        if not data:
+            self._drop()
+            return None
+        return data, self.addr
+
+    def send(self, data: bytes, addr: Addr) -> bool:
+        """Send to the server; False while disconnected."""
+        if not self.connected or self.sock is None:
+            return False
+        try:
+            self.sock.sendall(data)
+        except BlockingIOError:
+            return False
+        except OSError:
+            self._drop()
+            return False
+        return True
+
+    def default_destinations(self) -> list[Addr]:
+        """The server."""
+        return [self.addr]
+
+    def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
+        """Start or complete a non-blocking reconnect."""
+        events: list[tuple[str, Addr | None, str]] = []
+        if self.connected:
+            return events
+        if self._connecting and self.sock is not None:
+            err = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+            if err == 0:
+                try:
+                    self.sock.getpeername()
+                except OSError:
+                    return events  # still in progress
+                self._adopt(self.sock)
+                events.append(("transport_up", self.addr, "reconnected"))
+            elif err not in (errno.EINPROGRESS, errno.EALREADY):
+                self._drop()
+            return events
+        if now >= self._next_try:
+            self._next_try = now + self.retry_s
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.setblocking(False)
+            rc = sock.connect_ex((self.host, self.port))
+            if rc in (0, errno.EINPROGRESS, errno.EWOULDBLOCK):
+                self.sock, self._connecting = sock, True
+            else:
+                sock.close()
+        return events
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._drop()
+
+
+class TcpServerTransport:
+    """TCP listener (tcpin:) accepting several peers; each connection is its own address."""
+
+    stream = True
+
+    def __init__(self, host: str, port: int, max_clients: int = 16) -> None:
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.listener.bind((host, port))
+        self.listener.listen(max_clients)
+        self.listener.setblocking(False)
+        self.max_clients = max_clients
+        self.clients: dict[tuple[str, int], socket.socket] = {}
+        self._closed: list[tuple[str, int]] = []
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """The bound local (host, port)."""
+        return self.listener.getsockname()
+
+    def _accept(self) -> None:
+        while len(self.clients) < self.max_clients:
+            try:
+                sock, addr = self.listener.accept()
+            except (BlockingIOError, OSError):
+                return
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.clients[(addr[0], addr[1])] = sock
+
+    def _drop(self, addr: tuple[str, int]) -> None:
+        sock = self.clients.pop(addr, None)
+        if sock is not None:
+            sock.close()
+            self._closed.append(addr)
+
+    def recv(self) -> tuple[bytes, Addr] | None:
+        """Bytes from the first client that has some."""
+        self._accept()
+        for addr, sock in list(self.clients.items()):
+            try:
+                data = sock.recv(4096)
+            except BlockingIOError:
+                continue
+            except OSError:
+                self._drop(addr)
+                continue
+            if not data:
+                self._drop(addr)
+                continue
+            return data, addr
+        return None
+
+    def send(self, data: bytes, addr: Addr) -> bool:
+        """Send on that client's connection."""
+        sock = self.clients.get(addr) if isinstance(addr, tuple) else None
+        if sock is None:
+            return False
+        try:
+            sock.sendall(data)
+        except BlockingIOError:
+            return False
+        except OSError:
+            self._drop(addr)  # type: ignore[arg-type]
+            return False
+        return True
+
+    def default_destinations(self) -> list[Addr]:
+        """Every connected client (a tcpin peer is known by connecting)."""
+        return list(self.clients)
+
+    def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
+        """Accept new clients and report closed ones."""
+        self._accept()
+        closed, self._closed = self._closed, []
+        return [("peer_closed", a, "tcp connection closed") for a in closed]
+
+    def close(self) -> None:
+        """Close listener and clients."""
+        for addr in list(self.clients):
+            self._drop(addr)
+        self.listener.close()
+
+
+def _host_port(spec: str, url: str) -> tuple[str, int]:
+    host, sep, port = spec.rpartition(":")
+    if not sep or not port.isdigit():
+        raise LinkError(f"bad connection URL {url!r}: expected host:port")
+    return host or "0.0.0.0", int(port)
+
+
+def open_transport(url: str, sysid: int = DEFAULT_SYSID, compid: int = DEFAULT_COMPID) -> Transport:
+    """Open a transport from a pymavlink-style URL: udpin:/udp:/udpout:/udpbcast:host:port, tcp:, tcpin:, serial."""
+    url = url.strip()
+    try:
+        if url.startswith(("udpin:", "udpout:", "udpbcast:", "udp:")):
+            _host_port(url.split(":", 1)[1], url)
+            conn = mavutil.mavlink_connection(
+                url, source_system=sysid, source_component=compid, dialect="ardupilotmega"
+            )
+            return UdpTransport(conn)
+        if url.startswith("tcp:"):
+            host, port = _host_port(url[4:], url)
+            return TcpClientTransport(host, port)
+        if url.startswith("tcpin:"):
+            host, port = _host_port(url[6:], url)
+            return TcpServerTransport(host, port)
+        if url.startswith("/") or url.upper().startswith("COM"):
+            device, _, baud = url.partition(",")
+            if baud and not baud.isdigit():
+                raise LinkError(f"bad serial baud in {url!r}")
+            conn = mavutil.mavlink_connection(
+                device,
+                baud=int(baud or 57600),
+                source_system=sysid,
+                source_component=compid,
+                dialect="ardupilotmega",
+            )
+            return StreamTransport(conn, f"serial:{device}")
+        if ":" in url:  # pymavlink treats bare host:port as UDP input
+            return open_transport("udpin:" + url, sysid, compid)
+    except LinkError:
+        raise
+    except ImportError as exc:
+        raise LinkError(f"cannot open {url!r}: {exc} (serial links need pyserial)") from exc
+    except (OSError, ValueError) as exc:
+        raise LinkError(f"cannot open {url!r}: {exc}") from exc
+    raise LinkError(f"unsupported connection URL {url!r} (udpin:, udpout:, tcp:, tcpin:, /dev/ttyX[,baud])")
+
+
+# --------------------------------------------------------------------------------------------- the link
+
+
+def _new_parser() -> Any:
+    p = mavlink.MAVLink(None)
+    p.robust_parsing = True
+    return p
+
+
+def _reset_parser(p: Any) -> int:
+    """Drop any partial frame left in the parser; return how many bytes were dropped."""
+    left = len(p.buf) - p.buf_index
+    p.buf = bytearray()
+    p.buf_index = 0
+    p.expected_length = _HEADER_MIN
+    return left
+
+
+class Link:
+    """The station's MAVLink endpoint: poll() frames in, send(sysid, msg) to that vehicle's pinned address only."""
+
+    def __init__(
+        self,
+        url: str | None = None,
+        *,
+        sysid: int = DEFAULT_SYSID,
+        compid: int = DEFAULT_COMPID,
+        transport: Transport | None = None,
+        accept: AcceptHook | None = None,
+        parser_setup: Callable[[Any], None] | None = None,
+        heartbeat_interval_s: float = HEARTBEAT_INTERVAL_S,
+        repin_after_s: float | None = None,
+        max_events: int = 1000,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        if not (1 <= sysid <= 255 and 0 <= compid <= 255):
+            raise LinkError(f"bad own identity sysid={sysid} compid={compid}")
+        if transport is None:
+            if url is None:
+                raise LinkError("Link needs a URL or a transport")
+            transport = open_transport(url, sysid, compid)
+        self.url = url
+        self.transport = transport
+        self.sysid, self.compid = sysid, compid
+        self.mav = mavlink.MAVLink(None, sysid, compid)  # outgoing encoder: seq and (later) signing
+        self.accept = accept
+        self.parser_setup = parser_setup
+        self.heartbeat_interval_s = heartbeat_interval_s
+        self.repin_after_s = repin_after_s
+        self.clock = clock
+        self.counters: dict[str, Any] = {
+            "received": 0,
+            "rejected": dict.fromkeys(REJECT_KEYS, 0),
+            "own_echo": 0,
+            "sent": 0,
+            "send_failed": 0,
+            "unroutable": 0,
+            "bytes_in": 0,
+            "bytes_out": 0,
+            "heartbeats_sent": 0,
+        }
+        self.events: collections.deque[LinkEvent] = collections.deque(maxlen=max_events)
+        self._unread_events: collections.deque[LinkEvent] = collections.deque(maxlen=max_events)
+        self._pinned: dict[int, Addr] = {}
+        self._last_seen: dict[int, float] = {}
+        self._conflicts_seen: set[tuple[int, Addr]] = set()
+        self._pending: collections.deque[Received] = collections.deque()
+        self._datagram_parser = self._make_parser()
+        self._stream_parsers: collections.OrderedDict[Addr, Any] = collections.OrderedDict()
+        self._last_heartbeat: float | None = None
+
+    # ---------------------------------------------------------------- parsing
+
+    def _make_parser(self) -> Any:
+        p = _new_parser()
+        if self.parser_setup is not None:
+            self.parser_setup(p)
+        return p
+
+    def _parser_for(self, addr: Addr) -> Any:
+        if not self.transport.stream:
+            return self._datagram_parser
+        p = self._stream_parsers.get(addr)
+        if p is None:
+            p = self._make_parser()
+            self._stream_parsers[addr] = p
+            while len(self._stream_parsers) > 64:
+                self._stream_parsers.popitem(last=False)
+        else:
+            self._stream_parsers.move_to_end(addr)
+        return p
+
+    def _reject(self, key: str) -> None:
+        rej = self.counters["rejected"]
+        rej[key] = rej.get(key, 0) + 1
+
+    def _event(self, kind: str, sysid: int | None, addr: Addr | None, pinned: Addr | None, detail: str) -> None:
+        ev = LinkEvent(self.clock(), kind, sysid, addr, pinned, detail)
+        self.events.append(ev)
+        self._unread_events.append(ev)
+
+    def _bad_data(self, m: Any, state: dict[str, bool]) -> None:
+        reason = getattr(m, "reason", "")
+        if reason == "Bad prefix":
+            if state["in_junk"]:
+                return  # one junk run counts once
+            state["in_junk"] = True
+            self._reject("malformed")
+            return
+        state["in_junk"] = False
+        if reason == "Invalid signature":
+            data = bytes(m.data)
+            signed = len(data) > 2 and data[0] == mavlink.PROTOCOL_MARKER_V2 and bool(data[2] & 1)
+            self._reject("bad_signature" if signed else "unsigned")
+            return
+        self._reject("malformed")
+
+    def _feed(self, data: bytes, addr: Addr, now: float) -> None:
+        self.counters["bytes_in"] += len(data)
+        parser = self._parser_for(addr)
+        state = {"in_junk": False}
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # pymavlink should not raise with robust_parsing; never let it kill the loop
+            msgs = []
+            _reset_parser(parser)
+            self._reject("malformed")
+        for m in msgs:
+            mtype = m.get_type()
+            if mtype == "BAD_DATA":
+                self._bad_data(m, state)
+                continue
+            state["in_junk"] = False
+            if mtype.startswith("UNKNOWN_"):
+                self._reject("unknown_msgid")
+                continue
+            self._deliver(m, addr, now)
+        if not self.transport.stream and _reset_parser(parser) > 0:
+            self._reject("malformed")  # truncated frame at the end of a datagram
+
+    def _deliver(self, m: Any, addr: Addr, now: float) -> None:
+        hdr = m.get_header()
+        sysid, compid = hdr.srcSystem, hdr.srcComponent
+        if sysid == self.sysid and compid == self.compid:
+            self.counters["own_echo"] += 1
+            return
+        pinned = self._pinned.get(sysid)
+        if self.accept is not None:
+            raw = bytes(m.get_msgbuf())
+            info = FrameInfo(
+                sysid=sysid,
+                compid=compid,
+                msgid=m.get_msgId(),
+                msg=m,
+                addr=addr,
+                time=now,
+                raw=raw,
+                mavlink_version=1 if raw[:1] == bytes([mavlink.PROTOCOL_MARKER_V1]) else 2,
+                signed=bool(hdr.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED),
+                pinned_addr=pinned,
+            )
+            verdict = self.accept(info)
+            if isinstance(verdict, str) or not verdict:
+                self._reject(verdict if isinstance(verdict, str) and verdict else "filtered")
+                return
+            pinned = self._pinned.get(sysid)  # the hook may have re-pinned
+        if pinned is None:
+            self._pinned[sysid] = addr
+            self._event("pinned", sysid, addr, None, f"sysid {sysid} pinned to {format_addr(addr)}")
+        elif pinned != addr:
+            last = self._last_seen.get(sysid, 0.0)
+            if self.repin_after_s is not None and now - last >= self.repin_after_s:
+                self._pinned[sysid] = addr
+                self._event(
+                    "repinned",
+                    sysid,
+                    addr,
+                    pinned,
+                    f"sysid {sysid} moved to {format_addr(addr)} after {now - last:.1f} s silence",
+                )
+            else:
+                self._reject("address_conflict")
+                if (sysid, addr) not in self._conflicts_seen:
+                    self._conflicts_seen.add((sysid, addr))
+                    self._event(
+                        "address_conflict",
+                        sysid,
+                        addr,
+                        pinned,
+                        f"sysid {sysid} claimed from {format_addr(addr)}; pinned to {format_addr(pinned)}, ignored",
+                    )
+                return
+        self._last_seen[sysid] = now
+        self.counters["received"] += 1
+        self._pending.append(Received(sysid, compid, m, addr, now))
+
+    def poll(self, max_msgs: int = 1000) -> list[Received]:
+        """Read whatever is pending (never blocks) and return up to max_msgs accepted frames."""
+        now = self.clock()
+        while len(self._pending) < max_msgs:
+            try:
+                chunk = self.transport.recv()
+            except OSError as exc:
+                self._event("transport_error", None, None, None, str(exc))
+                break
+            if chunk is None:
+                break
+            self._feed(chunk[0], chunk[1], now)
+        n = min(max_msgs, len(self._pending))
+        return [self._pending.popleft() for _ in range(n)]
+
+    # ---------------------------------------------------------------- sending
+
+    def _pack(self, msg: Any) -> bytes:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.mav.total_packets_sent += 1
+        self.mav.total_bytes_sent += len(buf)
+        return buf
+
+    def _write(self, data: bytes, addr: Addr) -> bool:
+        ok = self.transport.send(data, addr)
+        if ok:
+            self.counters["sent"] += 1
+            self.counters["bytes_out"] += len(data)
+        else:
+            self.counters["send_failed"] += 1
+        return ok
+
+    def send(self, sysid: int, msg: Any) -> bool:
+        """Send msg to the pinned address of sysid only; False if the sysid is unknown or the write failed."""
+        addr = self._pinned.get(sysid)
+        if addr is None:
+            self.counters["unroutable"] += 1
+            return False
+        return self._write(self._pack(msg), addr)
+
+    def send_many(self, sysid: int, msgs: Iterable[Any]) -> int:
+        """Send several messages to one vehicle; returns how many were written."""
+        return sum(1 for m in msgs if self.send(sysid, m))
+
+    def send_to(self, addr: Addr, msg: Any) -> bool:
+        """Send to an explicit address (tools and tests; the station uses send)."""
+        return self._write(self._pack(msg), addr)
+
+    def destinations(self) -> list[Addr]:
+        """Distinct addresses that get broadcast traffic: every pinned address plus the transport default."""
+        out: list[Addr] = []
+        for a in [*self._pinned.values(), *self.transport.default_destinations()]:
+            if a not in out:
+                out.append(a)
+        return out
+
+    def broadcast(self, msg: Any) -> int:
+        """Send one frame (packed once) to every destination; returns the number written."""
+        dests = self.destinations()
+        if not dests:
+            return 0
+        data = self._pack(msg)
+        return sum(1 for a in dests if self._write(data, a))
+
+    def heartbeat_msg(self) -> Any:
+        """This station's HEARTBEAT: MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, active."""
+        return self.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+
+    def send_heartbeat(self) -> int:
+        """Send the GCS heartbeat to every destination now."""
+        n = self.broadcast(self.heartbeat_msg())
+        self.counters["heartbeats_sent"] += 1
+        return n
+
+    def tick(self, now: float) -> None:
+        """Periodic work: transport housekeeping and the 1 Hz heartbeat (now in any monotonic seconds)."""
+        for kind, addr, detail in self.transport.maintain(now):
+            self._event(kind, None, addr, None, detail)
+            if kind == "peer_closed" and addr is not None:
+                for sid in [s for s, a in self._pinned.items() if a == addr]:
+                    del self._pinned[sid]
+                    self._event("unpinned", sid, None, addr, f"sysid {sid} unpinned: its connection closed")
+                self._stream_parsers.pop(addr, None)
+        last = self._last_heartbeat
+        if last is None or now - last >= self.heartbeat_interval_s or now < last:
+            self.send_heartbeat()
+            if last is None or now - last >= 2 * self.heartbeat_interval_s or now < last:
+                self._last_heartbeat = now
+            else:
+                self._last_heartbeat = last + self.heartbeat_interval_s
+
+    # ---------------------------------------------------------------- peers and events
+
+    def address_of(self, sysid: int) -> Addr | None:
+        """The pinned address of sysid, if any."""
+        return self._pinned.get(sysid)
+
+    def peers(self) -> dict[int, Addr]:
+        """sysid -> pinned address."""
+        return dict(self._pinned)
+
+    def pin(self, sysid: int, addr: Addr) -> None:
+        """Pin (or re-pin) sysid to addr; for the security layer once a signature proves the newcomer."""
+        old = self._pinned.get(sysid)
+        self._pinned[sysid] = addr
+        self._conflicts_seen.discard((sysid, addr))
+        if old != addr:
+            self._event("repinned" if old is not None else "pinned", sysid, addr, old, "pinned explicitly")
+
+    def forget(self, sysid: int) -> None:
+        """Unpin sysid; its next frame pins again."""
+        old = self._pinned.pop(sysid, None)
+        self._last_seen.pop(sysid, None)
+        if old is not None:
+            self._event("unpinned", sysid, None, old, "forgotten")
+
+    def pop_events(self) -> list[LinkEvent]:
+        """Events since the last call (pinned, address_conflict, repinned, unpinned, transport_*)."""
+        out = list(self._unread_events)
+        self._unread_events.clear()
+        return out
+
+    def stats(self) -> dict[str, Any]:
+        """A JSON-ready copy of the counters (the status API's "link" object)."""
+        out = dict(self.counters)
+        out["rejected"] = dict(self.counters["rejected"])
+        out["peers"] = {str(s): format_addr(a) for s, a in sorted(self._pinned.items())}
+        return out
+
+    def close(self) -> None:
+        """Close the transport."""
+        self.transport.close()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
