@@ -267,6 +267,12 @@ class _Handler(BaseHTTPRequestHandler):
     def log_message(self, format: str, *args: Any) -> None:
         log.debug("control API %s: " + format, self.address_string(), *args)
 
+    def send_error(self, code: int, message: str | None = None, explain: str | None = None) -> None:
+        """Errors raised by the HTTP parser itself (bad request line, unknown method) as JSON too."""
+        self.close_connection = True
+        text = message or self.responses.get(code, ("error",))[0]
+        self._reply(code, {"error": text, "status": code})
+
     def do_GET(self) -> None:
         self._dispatch("GET")
 
@@ -490,7 +496,7 @@ class ControlServer:
             httpd.control = self
             self._httpd = httpd
             self._thread = threading.Thread(
-                target=httpd.serve_forever, kwargs={"poll_interval": 0.2}, name="gcs-control", daemon=True
+                target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, name="gcs-control", daemon=True
             )
             self._thread.start()
         return self
@@ -579,7 +585,7 @@ class ControlClient:
         if body is not None:
             data = json.dumps(body).encode()
             headers["Content-Type"] = "application/json"
-        if self.token and (auth or method != "GET"):
+        if self.token:  # harmless on reads, needed where reads require it
             headers["Authorization"] = f"Bearer {self.token}"
         conn = http.client.HTTPConnection(self._host, self._port, timeout=self.timeout)
         try:
