@@ -51,7 +51,7 @@ def format_goals(goals: list[dict[str, Any]]) -> str:
     for g in goals:
         assigned = g.get("assigned_to")
         done = g.get("achieved")
-        done_text = ("yes" if done else "no") if isinstance(done, bool) or done is None else f"{done}x"
+        done_text = ("yes" if done else "no") if isinstance(done, bool) or done is None else str(done)
         lines.append(
             f"{g.get('id', '?')!s:>4}  {g.get('region', '-')!s:>6}  {g.get('priority', '?')!s:<8}  "
             f"{done_text:<8}  {'-' if assigned is None else f'UAV {assigned}'}"

@@ -37,7 +37,14 @@ def _assignment(value: Any) -> str:
 def format_status(status: dict[str, Any]) -> str:
     """Human-readable status: a vehicle table, the goals table and the link counters."""
     out = []
-    head = [f"{k} {status[k]}" for k in ("station", "sim_time_s", "decision_epoch") if k in status]
+    head = []
+    station = status.get("station")
+    if isinstance(station, dict):
+        head.append("station " + " ".join(f"{k} {v}" for k, v in station.items()))
+    if isinstance(status.get("sim_time_s"), int | float):
+        head.append(f"sim time {status['sim_time_s']:.1f} s")
+    if "decision_epoch" in status:
+        head.append(f"decision epoch {status['decision_epoch']}")
     if head:
         out.append("  ".join(head))
     vehicles = status.get("vehicles") or {}
