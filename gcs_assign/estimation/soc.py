@@ -1,0 +1,256 @@
+"""Battery state of charge: a one-state Kalman filter (filterpy) over SOC in [0, 1].
+
+Predict: coulomb counting. The consumed-charge counter of BATTERY_STATUS (current_consumed, mAh) is
+used when present (its deltas need no clock); otherwise current (A) times dt. Positive current
+discharges; a negative current is taken as charging and raises the SOC.
+Update 1: the autopilot's battery_remaining (R = 0.03^2 + 0.01^2/12, the last term the 1 % quantisation).
+Update 2: the loaded pack voltage corrected for sag, V_oc = V + I * R_int, per cell through the
+inverse of a LiPo open-circuit-voltage curve (OCV_CELL_V below). Its R is (sigma_V / slope)^2 with
+sigma_V = 0.03 V per cell (0.15 V if the current is unknown, so no sag correction is possible),
+never below 0.05^2: the voltage is the weaker, slower measurement, and carries the most weight
+where the OCV curve is steep (near full and near empty).
+SYS_STATUS's battery fields are used only when no BATTERY_STATUS arrived for `holdoff_s`.
+Outliers beyond `gate_sigma` are rejected and counted; `gate_count` rejections in a row
+re-initialise from the measurement (a battery swap). Time going backwards, or the consumed
+counter going down, resets the filter.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from gcs_assign.telemetry import BatteryStatus, SysStatus
+
+# LiPo open-circuit voltage per cell against SOC, piecewise linear between these points.
+OCV_SOC: tuple[float, ...] = (0.00, 0.05, 0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80, 0.90, 1.00)
+OCV_CELL_V: tuple[float, ...] = (3.30, 3.50, 3.60, 3.68, 3.73, 3.77, 3.81, 3.86, 3.92, 4.00, 4.09, 4.20)
+_OCV_SOC = np.asarray(OCV_SOC)
+_OCV_V = np.asarray(OCV_CELL_V)
+
+
+def ocv_cell_v(soc: float) -> float:
+    """Open-circuit voltage of one LiPo cell at this SOC (clamped to 0..1), volts."""
+    return float(np.interp(min(1.0, max(0.0, soc)), _OCV_SOC, _OCV_V))
+
+
+def soc_from_ocv(v_cell: float) -> float:
+    """Inverse OCV curve: SOC 0..1 for an open-circuit cell voltage (clamped at 3.3 / 4.2 V)."""
+    return float(np.interp(v_cell, _OCV_V, _OCV_SOC))
+
+
+def ocv_slope(soc: float) -> float:
+    """dV/dSOC of the OCV curve at this SOC, volts per unit SOC (segment slope)."""
+    s = min(1.0, max(0.0, soc))
+    i = int(np.searchsorted(_OCV_SOC, s, side="right")) - 1
+    i = min(max(i, 0), len(OCV_SOC) - 2)
+    return (OCV_CELL_V[i + 1] - OCV_CELL_V[i]) / (OCV_SOC[i + 1] - OCV_SOC[i])
+
+
+class SocFilter:
+    """SOC estimate for one battery pack; feed readings with a monotonic time t (seconds)."""
+
+    def __init__(
+        self,
+        capacity_mah: float,
+        cells: int,
+        internal_resistance_ohm: float = 0.0,
+        *,
+        remaining_sigma: float = 0.03,
+        voltage_sigma_cell: float = 0.03,
+        voltage_sigma_no_current: float = 0.15,
+        voltage_min_sigma: float = 0.05,
+        current_rel_sigma: float = 0.05,
+        drift_var_per_s: float = 4e-7,
+        max_gap_s: float = 30.0,
+        holdoff_s: float = 5.0,
+        gate_sigma: float = 5.0,
+        gate_count: int = 3,
+    ) -> None:
+        if not (capacity_mah > 0 and cells >= 1 and internal_resistance_ohm >= 0):
+            raise ValueError("capacity_mah > 0, cells >= 1 and internal_resistance_ohm >= 0 are required")
+        self.capacity_mah = float(capacity_mah)
+        self.cells = int(cells)
+        self.r_int = float(internal_resistance_ohm)
+        self.remaining_var = remaining_sigma**2 + 0.01**2 / 12.0
+        self.v_sigma = voltage_sigma_cell
+        self.v_sigma_nc = voltage_sigma_no_current
+        self.v_min_var = voltage_min_sigma**2
+        self.cur_rel = current_rel_sigma
+        self.drift = drift_var_per_s
+        self.max_gap_s = max_gap_s
+        self.holdoff_s = holdoff_s
+        self.gate2 = gate_sigma**2
+        self.gate_count = gate_count
+        self.rejected = 0
+        self.resets = 0
+        self.battery_id: int | None = None
+        kf = KalmanFilter(dim_x=1, dim_z=1)
+        kf.F = np.eye(1)
+        kf.H = np.eye(1)
+        kf.B = np.eye(1)
+        self._kf = kf
+        self._clear()
+
+    def _clear(self) -> None:
+        self._init = False
+        self._t_last: float | None = None
+        self._t_seen: float | None = None
+        self._consumed_last: float | None = None
+        self._last_bs_t: float | None = None
+        self._runs = {"remaining": 0, "voltage": 0}
+        self._kf.x = np.zeros((1, 1))
+        self._kf.P = np.eye(1)
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def soc(self) -> float | None:
+        """Filtered SOC 0..1, or None before the first measurement."""
+        return float(self._kf.x[0, 0]) if self._init else None
+
+    @property
+    def variance(self) -> float | None:
+        """Variance of the SOC estimate, or None before the first measurement."""
+        return float(self._kf.P[0, 0]) if self._init else None
+
+    def reset(self) -> None:
+        """Forget everything (new battery, vehicle reboot); the next measurement re-initialises."""
+        self._clear()
+        self.resets += 1
+
+    def rebase_time(self) -> None:
+        """The caller switched clocks: forget the last time so no dt spans the two clocks."""
+        self._t_last = None
+        self._t_seen = None
+
+    # ------------------------------------------------------------------ inputs
+
+    def update_battery_status(self, b: BatteryStatus, t: float) -> None:
+        """Fuse one BATTERY_STATUS (only the first battery id seen is used) at time t."""
+        if b.battery_id is not None:
+            if self.battery_id is None:
+                self.battery_id = b.battery_id
+            elif b.battery_id != self.battery_id:
+                return
+        if not self._clock(t):
+            return
+        self._last_bs_t = t
+        self._predict(b.current_a, b.consumed_mah, t)
+        if b.remaining is not None:
+            self._measure_remaining(b.remaining)
+        if b.voltage_v is not None:
+            self._measure_voltage(b.voltage_v, b.current_a)
+
+    def update_sys_status(self, s: SysStatus, t: float) -> None:
+        """Fuse SYS_STATUS battery fields, only if BATTERY_STATUS has been silent for holdoff_s."""
+        if self._last_bs_t is not None and t - self._last_bs_t <= self.holdoff_s and t >= self._last_bs_t:
+            return
+        if not self._clock(t):
+            return
+        self._predict(s.current_a, None, t)
+        if s.remaining is not None:
+            self._measure_remaining(s.remaining)
+        if s.voltage_v is not None:
+            self._measure_voltage(s.voltage_v, s.current_a)
+
+    def predict_current(self, current_a: float, t: float) -> None:
+        """Coulomb-count a current (A, positive = discharge) held since the last input, up to t."""
+        if self._clock(t):
+            self._predict(current_a, None, t)
+
+    def update_remaining(self, fraction: float) -> None:
+        """Measurement update from a remaining-capacity fraction 0..1."""
+        self._measure_remaining(fraction)
+
+    def update_voltage(self, voltage_v: float, current_a: float | None) -> None:
+        """Measurement update from the loaded pack voltage and current (for the sag correction)."""
+        self._measure_voltage(voltage_v, current_a)
+
+    # ------------------------------------------------------------------ internals
+
+    def _clock(self, t: float) -> bool:
+        if not math.isfinite(t):
+            return False
+        if self._t_seen is not None and t < self._t_seen - 1e-6:
+            self.reset()
+        self._t_seen = t
+        return True
+
+    def _predict(self, current_a: float | None, consumed_mah: float | None, t: float) -> None:
+        dsoc: float | None = None
+        dt = None if self._t_last is None else t - self._t_last
+        extra_var = 0.0
+        if consumed_mah is not None:
+            if self._consumed_last is not None:
+                d = consumed_mah - self._consumed_last
+                if d < 0 or d > self.capacity_mah:
+                    extra_var = 0.1**2  # counter reset or jump: re-baseline, trust coulombs less
+                else:
+                    dsoc = d / self.capacity_mah
+            self._consumed_last = consumed_mah
+        elif current_a is not None and dt is not None and 0 < dt <= self.max_gap_s:
+            dsoc = current_a * dt / (self.capacity_mah * 3.6)
+        if dt is not None and dt > self.max_gap_s:
+            extra_var += self.drift * dt * 10.0
+        self._t_last = t
+        if not self._init:
+            return
+        q = extra_var + self.drift * max(0.0, dt or 0.0)
+        if dsoc is not None:
+            q += (self.cur_rel * dsoc) ** 2
+        if dsoc is None and q == 0.0:
+            return
+        self._kf.predict(u=np.array([[-(dsoc or 0.0)]]), Q=np.array([[q]]))
+        self._clamp()
+
+    def _measure(self, z: float, r: float, which: str) -> None:
+        if not self._init:
+            self._kf.x = np.array([[z]])
+            self._kf.P = np.array([[r]])
+            self._init = True
+            return
+        x, p = float(self._kf.x[0, 0]), float(self._kf.P[0, 0])
+        y = z - x
+        if y * y > self.gate2 * (p + r):
+            self.rejected += 1
+            self._runs[which] += 1
+            if self._runs[which] >= self.gate_count:
+                self._kf.x = np.array([[z]])
+                self._kf.P = np.array([[r]])
+                self._runs = dict.fromkeys(self._runs, 0)
+                self.resets += 1
+            return
+        self._runs[which] = 0
+        self._kf.update(np.array([[z]]), R=np.array([[r]]))
+        self._clamp()
+
+    def _measure_remaining(self, fraction: float) -> None:
+        if not (math.isfinite(fraction) and 0.0 <= fraction <= 1.0):
+            self.rejected += 1
+            return
+        self._measure(fraction, self.remaining_var, "remaining")
+
+    def _measure_voltage(self, voltage_v: float, current_a: float | None) -> None:
+        if not math.isfinite(voltage_v) or voltage_v <= 0:
+            self.rejected += 1
+            return
+        if current_a is not None and math.isfinite(current_a):
+            v_cell = (voltage_v + current_a * self.r_int) / self.cells
+            sigma = self.v_sigma
+        else:
+            v_cell = voltage_v / self.cells
+            sigma = self.v_sigma_nc
+        if not 2.5 <= v_cell <= 4.5:
+            self.rejected += 1  # not this pack's cell count / chemistry: do not trust it
+            return
+        z = soc_from_ocv(v_cell)
+        r = max(self.v_min_var, (sigma / ocv_slope(z)) ** 2)
+        self._measure(z, r, "voltage")
+
+    def _clamp(self) -> None:
+        x = float(self._kf.x[0, 0])
+        if x < 0.0 or x > 1.0:
+            self._kf.x = np.array([[min(1.0, max(0.0, x))]])

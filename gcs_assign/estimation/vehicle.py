@@ -1,0 +1,321 @@
+"""One vehicle's fused state from its parsed telemetry: SOC, range flags, fault index, region, availability.
+
+Clocks. Every `ingest` takes `wall_s`, the station's monotonic clock (seconds), and optionally
+`vehicle_s`, the vehicle's own time (time_boot_ms / 1000 of the message, when it has one).
+Link loss and the camera timeout use wall time, like QGC's 3.5 s heartbeat timeout: when the
+link dies no vehicle time arrives at all, so only the station's clock can measure the silence.
+(A station running a sped-up simulation passes its simulated clock as `wall_s`.) Coulomb counting
+from current x dt uses vehicle time when known (the last time_boot_ms seen), so link latency and
+jitter do not enter the integral; vehicle time going backwards (a reboot) resets the SOC filter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gcs_assign.estimation.faults import Classification, FaultMap
+from gcs_assign.estimation.range import range_m, range_model
+from gcs_assign.estimation.soc import SocFilter
+from gcs_assign.geo import distance_to_polygon
+from gcs_assign.mission import Mission, Vehicle
+from gcs_assign.telemetry import BatteryStatus, ExtendedSysState, GlobalPosition, Heartbeat, Reading, SysStatus
+
+
+@dataclass(frozen=True, slots=True)
+class EstimateSnapshot:
+    """What the station needs about one vehicle at one instant; `key` holds the event-relevant part."""
+
+    sysid: int
+    index: int
+    soc: float | None
+    range_flags: tuple[int, ...]
+    fault_index: int | None
+    available: bool
+    unavailable_reason: str | None
+    region: int | None
+    region_inside: bool
+    position: tuple[float, float, float] | None
+    position_en: tuple[float, float] | None
+    mode: str | None
+    armed: bool | None
+    landed: bool | None
+    charging: bool
+    camera_ok: bool
+    heartbeat_age_s: float | None
+    ready: bool
+
+    @property
+    def key(self) -> tuple[int | None, tuple[int, ...], int | None, bool]:
+        """(region, range_flags, fault_index, available): a change here is a decision event."""
+        return self.region, self.range_flags, self.fault_index, self.available
+
+
+class VehicleEstimate:
+    """Fused estimate for one sysid of a mission; feed it readings, ask it for a snapshot."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        sysid: int,
+        fault_map: FaultMap | None = None,
+        *,
+        flag_hysteresis_m: float = 25.0,
+        region_hysteresis_m: float = 5.0,
+        soc_filter: SocFilter | None = None,
+    ) -> None:
+        self.mission = mission
+        self.vehicle: Vehicle = mission.vehicle(sysid)
+        self.sysid = sysid
+        self.fault_map = fault_map or mission.faults
+        self.flag_hysteresis_m = flag_hysteresis_m
+        self.region_hysteresis_m = region_hysteresis_m
+        v = self.vehicle
+        self.soc_filter = soc_filter or SocFilter(v.capacity_mah, v.cells, v.internal_resistance_ohm)
+        self._range = range_model(mission, v)
+        self._unavail_states = mission.link.unavailable_state_values
+        self.hb_timeout = mission.link.heartbeat_timeout_s
+        self.cam_timeout = mission.link.camera_timeout_s
+        # heartbeat / mode
+        self.first_heartbeat_wall: float | None = None
+        self.last_heartbeat_wall: float | None = None
+        self.system_status: int | None = None
+        self.mode: str | None = None
+        self.custom_mode: int | None = None
+        self.armed: bool | None = None
+        self._on_ground: bool | None = None
+        # camera
+        self.camera_last_wall: float | None = None
+        self.camera_status: int | None = None
+        # faults
+        self.classification: Classification | None = None
+        # battery
+        self.charging = False
+        # position
+        self.position: tuple[float, float, float] | None = None
+        self.position_en: tuple[float, float] | None = None
+        self._region: int | None = None
+        self._region_inside = False
+        # clocks
+        self.vehicle_time_s: float | None = None
+        self._soc_clock: str | None = None
+        # flags (with hysteresis) and change detection
+        self._flags: tuple[int, ...] | None = None
+        self._flags_inputs: tuple[float, float, float, bool] | None = None
+        self._last_key: tuple | None = None
+        # counters
+        self.readings = 0
+        self.issues = 0
+        self.foreign = 0
+
+    # ------------------------------------------------------------------ ingest
+
+    def ingest(self, reading: Reading, wall_s: float, vehicle_s: float | None = None) -> None:
+        """Feed one parsed reading of this vehicle received at station time wall_s (other sysids ignored)."""
+        if reading.sysid is not None and reading.sysid != self.sysid:
+            self.foreign += 1
+            return
+        self.readings += 1
+        self.issues += len(reading.issues)
+        if vehicle_s is not None and math.isfinite(vehicle_s):
+            self._vehicle_clock(vehicle_s)
+        if isinstance(reading, Heartbeat):
+            self._heartbeat(reading, wall_s)
+        elif isinstance(reading, SysStatus):
+            self._sys_status(reading, wall_s)
+        elif isinstance(reading, BatteryStatus):
+            self._battery(reading, wall_s)
+        elif isinstance(reading, GlobalPosition):
+            self._position(reading)
+        elif isinstance(reading, ExtendedSysState) and reading.on_ground is not None:
+            self._on_ground = reading.on_ground
+
+    def _vehicle_clock(self, t: float) -> None:
+        if self.vehicle_time_s is not None and t < self.vehicle_time_s - 1.0:
+            self.soc_filter.reset()  # the vehicle rebooted: possibly a fresh battery
+            self._soc_clock = None
+        self.vehicle_time_s = t
+
+    def _soc_time(self, wall_s: float) -> float:
+        clock = "vehicle" if self.vehicle_time_s is not None else "wall"
+        if self._soc_clock is not None and clock != self._soc_clock:
+            self.soc_filter.rebase_time()
+        self._soc_clock = clock
+        return self.vehicle_time_s if self.vehicle_time_s is not None else wall_s
+
+    def _heartbeat(self, hb: Heartbeat, wall_s: float) -> None:
+        if hb.kind == "camera":
+            if self.fault_map.is_camera(hb.compid, hb.mav_type):
+                self.camera_last_wall = wall_s
+                self.camera_status = hb.system_status
+            return
+        if hb.kind != "autopilot":
+            return
+        if self.first_heartbeat_wall is None:
+            self.first_heartbeat_wall = wall_s
+        self.last_heartbeat_wall = wall_s
+        self.system_status = hb.system_status
+        self.custom_mode = hb.custom_mode
+        self.mode = hb.mode
+        if hb.armed is not None:
+            self.armed = hb.armed
+
+    def _sys_status(self, s: SysStatus, wall_s: float) -> None:
+        if s.masks_valid:
+            self.classification = self.fault_map.classify_bits(
+                s.present, s.enabled, s.health, s.present_ext, s.enabled_ext, s.health_ext
+            )
+        self.soc_filter.update_sys_status(s, self._soc_time(wall_s))
+
+    def _battery(self, b: BatteryStatus, wall_s: float) -> None:
+        self.soc_filter.update_battery_status(b, self._soc_time(wall_s))
+        if self.soc_filter.battery_id is None or b.battery_id in (None, self.soc_filter.battery_id):
+            self.charging = b.charging
+
+    def _position(self, p: GlobalPosition) -> None:
+        if p.time_boot_s is not None:
+            self._vehicle_clock(p.time_boot_s)
+        if p.lat is None or p.lon is None:
+            return
+        alt = p.relative_alt_m if p.relative_alt_m is not None else 0.0
+        self.position = (p.lat, p.lon, alt)
+        e, n = self.mission.frame.to_en(p.lat, p.lon)
+        self.position_en = (e, n)
+        self._update_region(e, n)
+
+    def _update_region(self, e: float, n: float) -> None:
+        rid, inside = self.mission.region_of(e, n)
+        cur = self._region
+        # keep the current region while within region_hysteresis_m of it (GPS noise at a border)
+        if (
+            cur is not None
+            and rid != cur
+            and distance_to_polygon((e, n), self.mission.region(cur).polygon) <= self.region_hysteresis_m
+        ):
+            self._region_inside = inside
+            return
+        self._region, self._region_inside = rid, inside
+
+    # ------------------------------------------------------------------ derived state
+
+    @property
+    def soc(self) -> float | None:
+        """Filtered SOC 0..1 (None until a battery measurement arrives)."""
+        return self.soc_filter.soc
+
+    @property
+    def region(self) -> int | None:
+        """Region 1..q of the last position (nearest region if outside all); None before a fix."""
+        return self._region
+
+    @property
+    def landed(self) -> bool | None:
+        """EXTENDED_SYS_STATE on-ground if the vehicle sends it, else not armed; None if unknown."""
+        if self._on_ground is not None:
+            return self._on_ground
+        return None if self.armed is None else not self.armed
+
+    def heartbeat_age(self, now_wall: float) -> float | None:
+        """Seconds since the last autopilot heartbeat, None if never heard."""
+        return None if self.last_heartbeat_wall is None else max(0.0, now_wall - self.last_heartbeat_wall)
+
+    def link_lost(self, now_wall: float) -> bool:
+        """True if no autopilot heartbeat for more than the heartbeat timeout (or never)."""
+        age = self.heartbeat_age(now_wall)
+        return age is None or age > self.hb_timeout
+
+    def camera_ok(self, now_wall: float) -> bool:
+        """Camera heartbeat fresh and not CRITICAL/EMERGENCY; before any, a grace of camera_timeout_s."""
+        if self.camera_last_wall is None:
+            if self.first_heartbeat_wall is None:
+                return True
+            return now_wall - self.first_heartbeat_wall <= self.cam_timeout
+        if now_wall - self.camera_last_wall > self.cam_timeout:
+            return False
+        return not self.fault_map.camera_failed_state(self.camera_status)
+
+    def fault_index(self, now_wall: float) -> int | None:
+        """Fault index 1..18 from the last SYS_STATUS and the camera; None before any SYS_STATUS."""
+        if self.classification is None:
+            return None
+        return self.classification.index(self.camera_ok(now_wall))
+
+    def unavailable_reason(self, now_wall: float) -> str | None:
+        """Why the vehicle is unavailable (no heartbeat, link lost, charging, MAV_STATE), or None."""
+        if self.last_heartbeat_wall is None:
+            return "no heartbeat"
+        if self.link_lost(now_wall):
+            return "link lost"
+        if self.charging:
+            return "charging"
+        if self.system_status is not None and self.system_status in self._unavail_states:
+            return f"system_status {self.system_status}"
+        return None
+
+    def available(self, now_wall: float) -> bool:
+        """Heartbeat fresh, not charging, not in an unavailable system_status."""
+        return self.unavailable_reason(now_wall) is None
+
+    def range_flags(self) -> tuple[int, ...]:
+        """Eq. 8 flags per goal with hysteresis: 0 -> 1 only once r >= d + flag_hysteresis_m."""
+        soc, pos = self.soc, self.position_en
+        k = self.mission.k
+        if soc is None or pos is None:
+            self._flags, self._flags_inputs = (0,) * k, None
+            return self._flags
+        airborne = self.landed is False
+        inputs = (soc, pos[0], pos[1], airborne)
+        if self._flags is not None and self._flags_inputs is not None:
+            s0, e0, n0, a0 = self._flags_inputs
+            if a0 == airborne and abs(s0 - soc) < 5e-5 and abs(e0 - pos[0]) < 1.0 and abs(n0 - pos[1]) < 1.0:
+                return self._flags
+        r = range_m(soc, self.vehicle)
+        ds = self._range.distances_m(pos, airborne)
+        prev = self._flags if self._flags is not None and self._flags_inputs is not None else None
+        out = []
+        for j, d in enumerate(ds):
+            need = d if prev is None or prev[j] == 1 else d + self.flag_hysteresis_m
+            out.append(1 if r >= need else 0)
+        self._flags, self._flags_inputs = tuple(out), inputs
+        return self._flags
+
+    def ready(self) -> bool:
+        """True once heartbeat, SYS_STATUS, a SOC and a position have all been received."""
+        return (
+            self.last_heartbeat_wall is not None
+            and self.classification is not None
+            and self.soc is not None
+            and self.position_en is not None
+        )
+
+    def snapshot(self, now_wall: float) -> EstimateSnapshot:
+        """The current estimate at station time now_wall."""
+        reason = self.unavailable_reason(now_wall)
+        return EstimateSnapshot(
+            sysid=self.sysid,
+            index=self.vehicle.index,
+            soc=self.soc,
+            range_flags=self.range_flags(),
+            fault_index=self.fault_index(now_wall),
+            available=reason is None,
+            unavailable_reason=reason,
+            region=self._region,
+            region_inside=self._region_inside,
+            position=self.position,
+            position_en=self.position_en,
+            mode=self.mode,
+            armed=self.armed,
+            landed=self.landed,
+            charging=self.charging,
+            camera_ok=self.camera_ok(now_wall),
+            heartbeat_age_s=self.heartbeat_age(now_wall),
+            ready=self.ready(),
+        )
+
+    def changed(self, now_wall: float) -> bool:
+        """True if (region, range_flags, fault_index, available) differs from the previous call's."""
+        key = self.snapshot(now_wall).key
+        if key != self._last_key:
+            self._last_key = key
+            return True
+        return False
