@@ -139,6 +139,7 @@ class RunLog:
 
     Every method takes the lock, stamps the current sim time and decision epoch and logs; safe to call
     from any thread. With neither a path nor a viewer URL the log is disabled and every method is a no-op.
+    `vehicle_interval_s` > 0 throttles `log_vehicle` per vehicle (in sim time) unless a discrete field changed.
     """
 
     def __init__(
@@ -151,6 +152,7 @@ class RunLog:
         meta: Mapping[str, str | int | float | bool] | None = None,
         track_step_m: float = 5.0,
         max_track_points: int = 2000,
+        vehicle_interval_s: float = 0.0,
     ) -> None:
         self.path = Path(path) if path is not None else None
         self.rerun_connect = rerun_connect
@@ -161,8 +163,10 @@ class RunLog:
         self._closed = False
         self._track_step_m = float(track_step_m)
         self._max_track = max(2, int(max_track_points))
+        self._vehicle_interval_s = float(vehicle_interval_s)
+        self._vehicle_last: dict[int, tuple[float, tuple[Any, ...]]] = {}
         self._tracks: dict[int, tuple[list[list[float]], list[list[float]]]] = {}
-        self._named: set[str] = set()
+        self._last: dict[str, float] = {}
         self._goal_regions: dict[int, int] = {}
         self._centroids: dict[int, tuple[LatLon, tuple[float, float]]] = {}
         self._sysids: list[int] = []
@@ -216,11 +220,16 @@ class RunLog:
         rec.set_time(TIMELINE_DECISION, sequence=self._epoch)
         return rec
 
-    def _series(self, rec: rr.RecordingStream, entity: str, value: float, name: str) -> None:
-        if entity not in self._named:
-            self._named.add(entity)
-            rec.log(entity, rr.SeriesLines(names=[name]), static=True)
-        rec.log(entity, rr.Scalars(float(value)))
+    def _series(self, rec: rr.RecordingStream, entity: str, value: float, name: str, *, step: bool = False) -> None:
+        """Log one scalar; `step` series (discrete states) are drawn as steps and logged only when they change."""
+        value = float(value)
+        if entity not in self._last:
+            mode = rr.components.InterpolationMode.StepAfter if step else rr.components.InterpolationMode.Linear
+            rec.log(entity, rr.SeriesLines(names=[name], interpolation_mode=mode), static=True)
+        elif step and self._last[entity] == value:
+            return
+        self._last[entity] = value
+        rec.log(entity, rr.Scalars(value))
 
     def set_time(self, sim_s: float) -> None:
         """Set the simulated time (seconds) stamped on everything logged after this call."""
@@ -343,6 +352,11 @@ class RunLog:
             sid = int(sysid)
             colour = _colour(sid)
             flags = [int(bool(f)) for f in range_flags]
+            discrete = (tuple(flags), int(fault_index), bool(available), int(region), str(mode))
+            last = self._vehicle_last.get(sid)
+            if last is not None and last[1] == discrete and self._sim_s - last[0] < self._vehicle_interval_s:
+                return  # throttled: nothing discrete changed within vehicle_interval_s of sim time
+            self._vehicle_last[sid] = (self._sim_s, discrete)
             rec.log(
                 f"vehicles/{sid}",
                 rr.DynamicArchetype(
@@ -387,11 +401,11 @@ class RunLog:
                             rr.GeoLineStrings(lat_lon=[geo_track], colors=[colour], radii=rr.Radius.ui_points(2.0)),
                         )
             self._series(rec, f"series/soc/{sid}", soc, f"UAV {sid}")
-            self._series(rec, f"series/fault_index/{sid}", int(fault_index), f"UAV {sid}")
-            self._series(rec, f"series/available/{sid}", int(bool(available)), f"UAV {sid}")
-            self._series(rec, f"series/region/{sid}", int(region), f"UAV {sid}")
+            self._series(rec, f"series/fault_index/{sid}", int(fault_index), f"UAV {sid}", step=True)
+            self._series(rec, f"series/available/{sid}", int(bool(available)), f"UAV {sid}", step=True)
+            self._series(rec, f"series/region/{sid}", int(region), f"UAV {sid}", step=True)
             for i, flag in enumerate(flags):
-                self._series(rec, f"series/range_flags/{sid}/{i}", flag, f"UAV {sid} flag {i}")
+                self._series(rec, f"series/range_flags/{sid}/{i}", flag, f"UAV {sid} flag {i}", step=True)
 
     def log_bids(self, sysid: int, values: Mapping[str, float], preference: str) -> None:
         """Log one UAV's level-1 bids (value per decision name) and its resulting preference."""
@@ -442,7 +456,7 @@ class RunLog:
             )
             for i, goal in enumerate(assign):
                 key = str(self._sysids[i]) if i < len(self._sysids) else f"uav{i}"
-                self._series(rec, f"series/assignment/{key}", goal, f"UAV {key}")
+                self._series(rec, f"series/assignment/{key}", goal, f"UAV {key}", step=True)
 
     def log_upload(self, sysid: int, goal: int, n_items: int, result: str, retries: int) -> None:
         """Log a mission upload outcome (result e.g. "ok", "failed", "timeout") with its retry count."""
@@ -487,7 +501,7 @@ class RunLog:
                     },
                 ),
             )
-            self._series(rec, f"series/priority/{gid}", prio, f"goal {gid}")
+            self._series(rec, f"series/priority/{gid}", prio, f"goal {gid}", step=True)
             self._draw_goal(gid, prio, achieved=bool(achieved))
 
     def log_event(self, text: str, level: str = "INFO") -> None:
@@ -525,7 +539,7 @@ class RunLog:
                 ),
             )
             for name, value in flat.items():
-                self._series(rec, f"series/link/{name}", value, name)
+                self._series(rec, f"series/link/{name}", value, name, step=True)
 
 
 # -- read back ----------------------------------------------------------------------------------------------

@@ -335,3 +335,15 @@ def test_review_cli_bad_file_is_one_line_exit_2(tmp_path: Path, capsys: pytest.C
     assert err.startswith("gcs-assign review: error:") and "\n" not in err
     assert main(["review", str(tmp_path / "nope.rrd")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_vehicle_throttle_keeps_changes(tmp_path: Path) -> None:
+    path = tmp_path / "throttle.rrd"
+    with RunLog(path, vehicle_interval_s=1.0) as log:
+        for i in range(40):  # 4 Hz for 10 s; the fault appears at 4.5 s
+            log.set_time(i * 0.25)
+            fault = 10 if i >= 18 else 1
+            log.log_vehicle(1, ORIGIN[0], ORIGIN[1], 10.0, 0.0, float(i), 0.9, [1], fault, True, 1, "AUTO")
+    s = summarise(path)
+    assert s["vehicles"][0]["samples"] == 11  # 0 1 2 3 4, 4.5 (the fault), 5.5 6.5 7.5 8.5 9.5
+    assert s["faults"] == [{"sim_time": 4.5, "sysid": 1, "fault_index": 10, "previous": 1}]
