@@ -225,7 +225,7 @@ class _Transfer:
         self._consecutive = 0
         self._deadline: float | None = None
         self._timeout = ack_timeout_s
-        self._resend: Callable[[], list[Any]] = list
+        self._resend: Callable[[float], list[Any]] = lambda _now: []
         self._waiting_for = ""
 
     # ------------------------------------------------------------ helpers
@@ -251,7 +251,7 @@ class _Transfer:
             return False
         return getattr(msg, "mission_type", self.mission_type) == self.mission_type
 
-    def _arm(self, now: float, timeout: float, resend: Callable[[], list[Any]], waiting_for: str) -> None:
+    def _arm(self, now: float, timeout: float, resend: Callable[[float], list[Any]], waiting_for: str) -> None:
         self._deadline = now + timeout
         self._timeout = timeout
         self._resend = resend
@@ -285,7 +285,7 @@ class _Transfer:
         self._consecutive += 1
         self.retries += 1
         self._deadline = now + self._timeout
-        return self._resend()
+        return self._resend(now)
 
     def cancel(self, now: float, reason: str = "cancelled by station") -> list[Any]:
         """Abort: tell the vehicle (MISSION_ACK OPERATION_CANCELLED) and fail with result CANCELLED."""
@@ -335,8 +335,10 @@ class MissionUpload(_Transfer):
         self.legacy_requests = 0
         self.ignored_acks = 0
         self.restarts = 0
+        self.ignored_requests = 0
         self._last_sent: int | None = None
         self._rerequests: dict[int, int] = {}
+        self._synced = False
 
     @property
     def count(self) -> int:
@@ -372,19 +374,25 @@ class MissionUpload(_Transfer):
     def _count_msg(self) -> Any:
         return self.enc.mission_count_encode(self.target_sysid, self.target_compid, self.count, self.mission_type)
 
-    def _send_count(self) -> list[Any]:
+    def _send_count(self, now: float = 0.0) -> list[Any]:
+        """(Re)start the transaction: requests count again only from the vehicle's seq-0 request on."""
+        self.requested.clear()
+        self._rerequests.clear()
+        self._last_sent = None
+        self._synced = False
+        self._waiting_for = "MISSION_REQUEST after MISSION_COUNT"
+        self._resend = self._send_count
         return [self._count_msg()]
 
-    def _resend_after_item(self) -> list[Any]:
+    def _resend_after_item(self, now: float = 0.0) -> list[Any]:
         if len(self.requested) == self.count:
-            # all items went out but the final MISSION_ACK never came: restart the transaction
-            self.requested.clear()
-            self._rerequests.clear()
-            self._last_sent = None
+            # every item went out but the final MISSION_ACK never came: restart (ArduPilot answers a stray
+            # item with MAV_MISSION_ERROR once it is idle, so resending the last item cannot tell us anything)
+            if self.restarts >= self.max_retries:
+                self._fail(now, "TIMEOUT", f"no final MISSION_ACK after {self.restarts} restarts")
+                return []
             self.restarts += 1
-            self._waiting_for = "MISSION_REQUEST after MISSION_COUNT"
-            self._resend = self._send_count
-            return self._send_count()
+            return self._send_count(now)
         assert self._last_sent is not None
         return [self.item_msg(self._last_sent)]
 
@@ -392,7 +400,7 @@ class MissionUpload(_Transfer):
         """Send MISSION_COUNT and wait for the first request."""
         self._begin(now)
         self._arm(now, self.ack_timeout_s, self._send_count, "MISSION_REQUEST after MISSION_COUNT")
-        return self._send_count()
+        return self._send_count(now)
 
     def on_message(self, msg: Any, now: float) -> list[Any]:
         """React to one message from the vehicle."""
@@ -412,10 +420,29 @@ class MissionUpload(_Transfer):
             if result == mavlink.MAV_MISSION_INVALID_SEQUENCE:
                 self.ignored_acks += 1  # ArduPilot answers duplicated items so; recoverable per spec
                 return []
+            if (
+                result == mavlink.MAV_MISSION_ERROR
+                and len(self.requested) == self.count
+                and self.restarts < self.max_retries
+            ):
+                # ArduPilot answers a duplicated last item with MAV_MISSION_ERROR once it is idle: if its
+                # ACCEPTED was lost we cannot tell, so restart the transaction (bounded like the ack timeout)
+                self.restarts += 1
+                self.retries += 1
+                self.ignored_acks += 1
+                self._arm(now, self.ack_timeout_s, self._send_count, "MISSION_REQUEST after MISSION_COUNT")
+                return self._send_count(now)
             return self._vehicle_error(now, msg, f"during upload (after {len(self.requested)}/{self.count} items)")
         return []
 
     def _on_request(self, seq: int, legacy: bool, now: float) -> list[Any]:
+        if not self._synced:
+            if seq != 0:
+                # left over from an older transaction (a lost restart, or an earlier upload): answering it
+                # could splice two missions together, so wait for the vehicle to start again at seq 0
+                self.ignored_requests += 1
+                return []
+            self._synced = True
         if seq >= self.count:
             out = [self._ack(mavlink.MAV_MISSION_OPERATION_CANCELLED)]
             self._fail_named(now, "PROTOCOL", f"vehicle requested item {seq} of a {self.count}-item mission")
@@ -462,10 +489,10 @@ class MissionDownload(_Transfer):
             return 0.0
         return 1.0 if self.count == 0 else len(self.items) / self.count
 
-    def _send_list(self) -> list[Any]:
+    def _send_list(self, now: float = 0.0) -> list[Any]:
         return [self.enc.mission_request_list_encode(self.target_sysid, self.target_compid, self.mission_type)]
 
-    def _request_next(self) -> list[Any]:
+    def _request_next(self, now: float = 0.0) -> list[Any]:
         seq = len(self.items)
         return [self.enc.mission_request_int_encode(self.target_sysid, self.target_compid, seq, self.mission_type)]
 
@@ -473,7 +500,7 @@ class MissionDownload(_Transfer):
         """Send MISSION_REQUEST_LIST."""
         self._begin(now)
         self._arm(now, self.ack_timeout_s, self._send_list, "MISSION_COUNT after MISSION_REQUEST_LIST")
-        return self._send_list()
+        return self._send_list(now)
 
     def on_message(self, msg: Any, now: float) -> list[Any]:
         """React to one message from the vehicle."""
@@ -493,7 +520,7 @@ class MissionDownload(_Transfer):
                 self._finish(now, "done", "MAV_MISSION_ACCEPTED")
                 return [self._ack(mavlink.MAV_MISSION_ACCEPTED)]
             self._arm(now, self.item_timeout_s, self._request_next, "MISSION_ITEM_INT 0")
-            return self._request_next()
+            return self._request_next(now)
         if mtype in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             if self.count is None:
                 return []
@@ -502,7 +529,7 @@ class MissionDownload(_Transfer):
                 return []  # late duplicate or nonsense: ignore
             if seq > expected:
                 self._arm(now, self.item_timeout_s, self._request_next, f"MISSION_ITEM_INT {expected}")
-                return self._request_next()  # out of sequence: re-request the expected one
+                return self._request_next(now)  # out of sequence: re-request the expected one
             if mtype == "MISSION_ITEM":
                 self.legacy_items += 1
             self.items.append(MissionItem.from_msg(msg))
@@ -511,7 +538,7 @@ class MissionDownload(_Transfer):
                 self._finish(now, "done", "MAV_MISSION_ACCEPTED")
                 return [self._ack(mavlink.MAV_MISSION_ACCEPTED)]
             self._arm(now, self.item_timeout_s, self._request_next, f"MISSION_ITEM_INT {len(self.items)}")
-            return self._request_next()
+            return self._request_next(now)
         if mtype == "MISSION_ACK" and int(msg.type) != mavlink.MAV_MISSION_ACCEPTED:
             return self._vehicle_error(now, msg, "during download")
         return []
@@ -522,14 +549,14 @@ class MissionClear(_Transfer):
 
     kind = "mission clear"
 
-    def _send_clear(self) -> list[Any]:
+    def _send_clear(self, now: float = 0.0) -> list[Any]:
         return [self.enc.mission_clear_all_encode(self.target_sysid, self.target_compid, self.mission_type)]
 
     def start(self, now: float) -> list[Any]:
         """Send MISSION_CLEAR_ALL."""
         self._begin(now)
         self._arm(now, self.ack_timeout_s, self._send_clear, "MISSION_ACK after MISSION_CLEAR_ALL")
-        return self._send_clear()
+        return self._send_clear(now)
 
     def on_message(self, msg: Any, now: float) -> list[Any]:
         """Done on ACCEPTED, failed on any other result."""
