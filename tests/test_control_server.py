@@ -8,6 +8,7 @@ import os
 import socket
 import stat
 import threading
+import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -408,3 +409,45 @@ def test_default_state_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
     monkeypatch.delenv("XDG_RUNTIME_DIR")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert default_state_dir() == tmp_path / "home" / ".cache" / "gcs-assign"
+
+
+def test_connection_cap_answers_503_then_recovers(server: ControlServer) -> None:
+    from gcs_assign.control import MAX_CONNECTIONS
+
+    host, port = server.address
+    hogs = []
+    try:
+        for _ in range(MAX_CONNECTIONS):
+            s = socket.create_connection((host, port), timeout=5)
+            s.sendall(b"GET /status HTTP/1.0\r\n")  # headers never finished
+            hogs.append(s)
+        deadline = time.monotonic() + 5
+        while True:  # the server takes the hogs in order; wait until the cap is reached
+            with socket.create_connection((host, port), timeout=5) as s:
+                s.sendall(b"GET /status HTTP/1.0\r\n\r\n")
+                reply = s.recv(100)
+            if reply.startswith(b"HTTP/1.0 503") or time.monotonic() > deadline:
+                break
+            time.sleep(0.02)
+        assert reply.startswith(b"HTTP/1.0 503"), reply
+    finally:
+        for s in hogs:
+            s.close()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        try:
+            if raw(server, "GET", "/status")[0] == 200:
+                break
+        except (ConnectionError, OSError, http.client.HTTPException):
+            pass
+        time.sleep(0.02)
+    assert raw(server, "GET", "/status")[0] == 200
+
+
+def test_head_has_headers_only(server: ControlServer) -> None:
+    host, port = server.address
+    conn = http.client.HTTPConnection(host, port, timeout=5)
+    conn.request("HEAD", "/goals")
+    resp = conn.getresponse()
+    assert resp.status == 200 and int(resp.getheader("Content-Length")) > 0 and resp.read() == b""
+    conn.close()
