@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
+import logging
 import math
 import socket
 import threading
@@ -12,7 +14,7 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 from urllib.parse import urlsplit
 
 import pyarrow as pa
@@ -50,6 +52,25 @@ _ACHIEVED_COLOUR = (40, 180, 70)
 _VEHICLE_COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75), (227, 119, 194)]
 
 LatLon = tuple[float, float]
+
+
+_log = logging.getLogger(__name__)
+_F = TypeVar("_F", bound=Callable[..., None])
+
+
+def _never_raises(method: _F) -> _F:
+    """Recording must not stop the station: a failing log call is counted and reported, not raised."""
+
+    @functools.wraps(method)
+    def wrapper(self: RunLog, *args: Any, **kwargs: Any) -> None:
+        try:
+            method(self, *args, **kwargs)
+        except Exception as exc:
+            self.errors += 1
+            if self.errors <= 10:
+                _log.warning("runlog: %s failed: %s: %s", method.__name__, type(exc).__name__, exc)
+
+    return wrapper  # type: ignore[return-value]
 
 
 class RunLogError(Exception):
@@ -171,6 +192,7 @@ class RunLog:
         self._centroids: dict[int, tuple[LatLon, tuple[float, float]]] = {}
         self._sysids: list[int] = []
         self._rec: rr.RecordingStream | None = None
+        self.errors = 0  # log calls that failed (bad arguments); reported through `logging`, never raised
         if self.path is None and rerun_connect is None:
             return
         sinks: list[Any] = []
@@ -256,6 +278,7 @@ class RunLog:
 
     # -- layout -----------------------------------------------------------------------------------------
 
+    @_never_raises
     def log_layout(
         self,
         regions: Sequence[tuple[int, Sequence[LatLon], LatLon]],
@@ -329,6 +352,7 @@ class RunLog:
 
     # -- per-vehicle state --------------------------------------------------------------------------------
 
+    @_never_raises
     def log_vehicle(
         self,
         sysid: int,
@@ -407,6 +431,7 @@ class RunLog:
             for i, flag in enumerate(flags):
                 self._series(rec, f"series/range_flags/{sid}/{i}", flag, f"UAV {sid} flag {i}", step=True)
 
+    @_never_raises
     def log_bids(self, sysid: int, values: Mapping[str, float], preference: str) -> None:
         """Log one UAV's level-1 bids (value per decision name) and its resulting preference."""
         with self._lock:
@@ -431,6 +456,7 @@ class RunLog:
 
     # -- events -------------------------------------------------------------------------------------------
 
+    @_never_raises
     def log_decision(self, epoch: int, trigger: str, inputs: Mapping[str, Any], assignment: Sequence[int]) -> None:
         """Log a decision epoch: text event, structured row (inputs as JSON), assignment series per UAV."""
         with self._lock:
@@ -458,6 +484,7 @@ class RunLog:
                 key = str(self._sysids[i]) if i < len(self._sysids) else f"uav{i}"
                 self._series(rec, f"series/assignment/{key}", goal, f"UAV {key}", step=True)
 
+    @_never_raises
     def log_upload(self, sysid: int, goal: int, n_items: int, result: str, retries: int) -> None:
         """Log a mission upload outcome (result e.g. "ok", "failed", "timeout") with its retry count."""
         with self._lock:
@@ -481,6 +508,7 @@ class RunLog:
                 ),
             )
 
+    @_never_raises
     def log_goal(self, goal_id: int, priority: int, achieved: bool) -> None:
         """Log a goal's priority (0 none, 1 low, 2 high) and whether it was just achieved."""
         with self._lock:
@@ -504,6 +532,7 @@ class RunLog:
             self._series(rec, f"series/priority/{gid}", prio, f"goal {gid}", step=True)
             self._draw_goal(gid, prio, achieved=bool(achieved))
 
+    @_never_raises
     def log_event(self, text: str, level: str = "INFO") -> None:
         """Log a free-text event (level: TRACE, DEBUG, INFO, WARN, ERROR, CRITICAL)."""
         with self._lock:
@@ -512,6 +541,7 @@ class RunLog:
                 return
             rec.log("events/log", rr.TextLog(str(text), level=str(level).upper()))
 
+    @_never_raises
     def log_link(self, counters: Mapping[str, Any]) -> None:
         """Log link counters (nested dicts flattened with '/'), as series and as one JSON row."""
         flat: dict[str, float] = {}

@@ -347,3 +347,13 @@ def test_vehicle_throttle_keeps_changes(tmp_path: Path) -> None:
     s = summarise(path)
     assert s["vehicles"][0]["samples"] == 11  # 0 1 2 3 4, 4.5 (the fault), 5.5 6.5 7.5 8.5 9.5
     assert s["faults"] == [{"sim_time": 4.5, "sysid": 1, "fault_index": 10, "previous": 1}]
+
+
+def test_bad_arguments_never_raise_and_are_counted(tmp_path: Path) -> None:
+    path = tmp_path / "bad_args.rrd"
+    with RunLog(path) as log:
+        log.log_vehicle(1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, [1], None, True, 1, "X")  # type: ignore[arg-type]
+        log.log_decision(1, "x", {}, ("a",))  # type: ignore[arg-type]
+        log.log_upload(1, 1, 5, "ok", 0)
+        assert log.errors == 2
+    assert [u["n_items"] for u in summarise(path)["uploads"]] == [5]
