@@ -578,7 +578,7 @@ class ControlClient:
         self._host = parts.hostname or "127.0.0.1"
         self._port = int(parts.port or 80)
 
-    def request(self, method: str, path: str, body: Any = None, *, auth: bool = False) -> Any:
+    def request(self, method: str, path: str, body: Any = None) -> Any:
         """Send one request and return the decoded JSON reply; ControlError on any failure (one line)."""
         headers = {"Accept": "application/json"}
         data = None
@@ -633,7 +633,7 @@ class ControlClient:
 
     def set_goal(self, j: int, priority: str | int) -> dict[str, Any]:
         """PUT /goals/{j} {"priority": ...} -> the updated goal."""
-        result = self.request("PUT", f"/goals/{int(j)}", {"priority": priority}, auth=True)
+        result = self.request("PUT", f"/goals/{int(j)}", {"priority": priority})
         if not isinstance(result, dict):
             raise ControlError(f"PUT /goals/{j}: the reply is not a JSON object")
         return result
