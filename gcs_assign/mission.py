@@ -437,11 +437,11 @@ def _parse_area(ctx: _Ctx, raw: Any) -> Area:
                     ctx.num(la, f"{path}.latlon[{j}][0]", -90.0, 90.0)
                     ctx.num(lo, f"{path}.latlon[{j}][1]", -180.0, 180.0)
                 pts = [frame.to_en(la, lo) for la, lo in pts]
+            if _self_intersects(pts):
+                raise ctx.err(f"{path}.{key}", "polygon edges cross each other", r[key])
             signed = polygon_area(pts)
             if abs(signed) < 1.0:
                 raise ctx.err(f"{path}.{key}", "polygon has (nearly) zero area", r[key])
-            if _self_intersects(pts):
-                raise ctx.err(f"{path}.{key}", "polygon edges cross each other", r[key])
             if signed < 0:
                 pts = pts[::-1]
             regions.append(Region(rid, tuple((float(x), float(y)) for x, y in pts), frame))
