@@ -269,6 +269,7 @@ class TcpClientTransport:
         self.sock: socket.socket | None = None
         self.connected = False
         self._connecting = False
+        self._lost = False
         self._next_try = 0.0
         try:
             sock = socket.create_connection((host, port), timeout=connect_timeout_s)
@@ -285,6 +286,7 @@ class TcpClientTransport:
     def _drop(self) -> None:
         if self.sock is not None:
             self.sock.close()
+        self._lost = self._lost or self.connected
         self.sock, self.connected, self._connecting = None, False, False
 
     def recv(self) -> tuple[bytes, Addr] | None:
@@ -323,6 +325,9 @@ class TcpClientTransport:
     def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
         """Start or complete a non-blocking reconnect."""
         events: list[tuple[str, Addr | None, str]] = []
+        if self._lost:
+            self._lost = False
+            events.append(("transport_down", self.addr, "tcp connection lost; reconnecting"))
         if self.connected:
             return events
         if self._connecting and self.sock is not None:
@@ -584,16 +589,9 @@ class Link:
         self.events.append(ev)
         self._unread_events.append(ev)
 
-    def _bad_data(self, m: Any, state: dict[str, bool]) -> None:
-        reason = getattr(m, "reason", "")
-        if reason == "Bad prefix":
-            if state["in_junk"]:
-                return  # one junk run counts once
-            state["in_junk"] = True
-            self._reject("malformed")
-            return
-        state["in_junk"] = False
-        if reason == "Invalid signature":
+    def _bad_data(self, m: Any) -> None:
+        """Count one BAD_DATA (a junk run, bad CRC or length, or a signature rejection when signing is set up)."""
+        if getattr(m, "reason", "") == "Invalid signature":
             data = bytes(m.data)
             signed = len(data) > 2 and data[0] == mavlink.PROTOCOL_MARKER_V2 and bool(data[2] & 1)
             self._reject("bad_signature" if signed else "unsigned")
@@ -603,7 +601,6 @@ class Link:
     def _feed(self, data: bytes, addr: Addr, now: float) -> None:
         self.counters["bytes_in"] += len(data)
         parser = self._parser_for(addr)
-        state = {"in_junk": False}
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink should not raise with robust_parsing; never let it kill the loop
@@ -613,9 +610,8 @@ class Link:
         for m in msgs:
             mtype = m.get_type()
             if mtype == "BAD_DATA":
-                self._bad_data(m, state)
+                self._bad_data(m)
                 continue
-            state["in_junk"] = False
             if mtype.startswith("UNKNOWN_"):
                 self._reject("unknown_msgid")
                 continue

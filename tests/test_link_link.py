@@ -373,7 +373,16 @@ def test_tcp_client_to_a_server():
         assert _wait(lambda: got.extend(link.poll()) or bool(got))
         assert got[0].sysid == 5 and got[0].addr == f"tcp:127.0.0.1:{port}"
         assert link.send(5, cmd(5, 55.0))
-        assert decode_all(conn.recv(4096))[0].param1 == 55.0
+        assert [m.param1 for m in decode_all(conn.recv(4096)) if m.get_type() == "COMMAND_LONG"] == [55.0]
+        conn.close()  # server drops us: the link notices, reconnects without blocking, and carries on
+        assert _wait(lambda: (link.poll(), link.tick(time.monotonic()), not link.transport.connected)[2])
+        srv.settimeout(2.0)
+        conn, _ = srv.accept()
+        conn.settimeout(2.0)
+        assert _wait(lambda: (link.tick(time.monotonic()), link.transport.connected)[1])
+        assert {"transport_down", "transport_up"} <= {e.kind for e in link.pop_events()}
+        assert link.send(5, cmd(5, 56.0))
+        assert [m.param1 for m in decode_all(conn.recv(4096)) if m.get_type() == "COMMAND_LONG"] == [56.0]
     finally:
         conn.close()
         srv.close()
