@@ -6,10 +6,12 @@ discharges; a negative current is taken as charging and raises the SOC.
 Update 1: the autopilot's battery_remaining (R = 0.03^2 + 0.01^2/12, the last term the 1 % quantisation).
 Update 2: the loaded pack voltage corrected for sag, V_oc = V + I * R_int, per cell through the
 inverse of a LiPo open-circuit-voltage curve (OCV_CELL_V below). Its R is (sigma_V / slope)^2 with
-sigma_V = 0.03 V per cell (0.15 V if the current is unknown, so no sag correction is possible),
-never below 0.05^2: the voltage is the weaker, slower measurement, and carries the most weight
-where the OCV curve is steep (near full and near empty).
+sigma_V = 0.05 V per cell (curve mismatch between packs, temperature, ageing; 0.15 V if the current
+is unknown, so no sag correction is possible), never below 0.08^2: the voltage is the weaker
+measurement, and carries the most weight where the OCV curve is steep (near full and near empty).
 SYS_STATUS's battery fields are used only when no BATTERY_STATUS arrived for `holdoff_s`.
+Without any coulomb input (no current, no consumed) the process noise rises to
+`no_input_var_per_s` so the estimate follows battery_remaining / voltage instead of lagging.
 Outliers beyond `gate_sigma` are rejected and counted; `gate_count` rejections in a row
 re-initialise from the measurement (a battery swap). Time going backwards, or the consumed
 counter going down, resets the filter.
@@ -59,11 +61,12 @@ class SocFilter:
         internal_resistance_ohm: float = 0.0,
         *,
         remaining_sigma: float = 0.03,
-        voltage_sigma_cell: float = 0.03,
+        voltage_sigma_cell: float = 0.05,
         voltage_sigma_no_current: float = 0.15,
-        voltage_min_sigma: float = 0.05,
+        voltage_min_sigma: float = 0.08,
         current_rel_sigma: float = 0.05,
         drift_var_per_s: float = 4e-7,
+        no_input_var_per_s: float = 1e-5,
         max_gap_s: float = 30.0,
         holdoff_s: float = 5.0,
         gate_sigma: float = 5.0,
@@ -80,6 +83,7 @@ class SocFilter:
         self.v_min_var = voltage_min_sigma**2
         self.cur_rel = current_rel_sigma
         self.drift = drift_var_per_s
+        self.no_input_var = no_input_var_per_s
         self.max_gap_s = max_gap_s
         self.holdoff_s = holdoff_s
         self.gate2 = gate_sigma**2
@@ -198,9 +202,12 @@ class SocFilter:
         self._t_last = t
         if not self._init:
             return
-        q = extra_var + self.drift * max(0.0, dt or 0.0)
+        dt_ok = max(0.0, min(dt or 0.0, self.max_gap_s))
+        q = extra_var + self.drift * dt_ok
         if dsoc is not None:
             q += (self.cur_rel * dsoc) ** 2
+        else:
+            q += self.no_input_var * dt_ok  # no coulomb input: let the SOC move with the measurements
         if dsoc is None and q == 0.0:
             return
         self._kf.predict(u=np.array([[-(dsoc or 0.0)]]), Q=np.array([[q]]))
