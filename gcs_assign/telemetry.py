@@ -229,7 +229,7 @@ def _src(msg: Any, name: str) -> int | None:
         v = _as_int(fn())
     except Exception:
         return None
-    return v if v is not None and 0 <= v <= 255 else None
+    return v if v is not None and 1 <= v <= 255 else None  # 0 is broadcast, never a sender
 
 
 def _guard(kind: str, build: Callable[[_Fields], Reading], empty: Callable[[list[str]], Reading]) -> Callable:
