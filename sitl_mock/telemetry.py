@@ -1,0 +1,271 @@
+"""Telemetry builders of a mock vehicle: HEARTBEAT, SYS_STATUS, BATTERY_STATUS, positions, mission state.
+
+Mixed into Vehicle; every builder reads the vehicle state as of its last `advance`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from sitl_mock.mav import GUIDED_FLAG_MODES, INT16_MAX, UINT16_MAX, CopterMode, mavlink
+
+if TYPE_CHECKING:
+    from sitl_mock.vehicle import Vehicle
+
+M = mavlink
+
+
+class TelemetryMixin:
+    """Message builders (pymavlink message objects, not yet packed)."""
+
+    def time_boot_ms(self: Vehicle) -> int:
+        """Milliseconds since boot on simulated time."""
+        return int(self.t * 1000.0) & 0xFFFFFFFF
+
+    def system_status(self: Vehicle) -> int:
+        """HEARTBEAT.system_status: CALIBRATING in maintenance, CRITICAL on failsafe, STANDBY landed, ACTIVE."""
+        if self.in_maintenance:
+            return M.MAV_STATE_CALIBRATING
+        if self.failsafe_active():
+            return M.MAV_STATE_CRITICAL
+        return M.MAV_STATE_STANDBY if self.landed else M.MAV_STATE_ACTIVE
+
+    def base_mode(self: Vehicle) -> int:
+        """HEARTBEAT.base_mode as ArduCopter computes it."""
+        bm = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        bm |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self._mode in GUIDED_FLAG_MODES:
+            bm |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            bm |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        return bm
+
+    def msg_heartbeat(self: Vehicle) -> Any:
+        """Autopilot HEARTBEAT."""
+        return M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_QUADROTOR,
+            M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            self.base_mode(),
+            int(self._mode),
+            self.system_status(),
+            3,
+        )
+
+    def camera_state(self: Vehicle) -> str:
+        """ok, critical or stop (no heartbeat)."""
+        return self.faults.effects().camera
+
+    def msg_camera_heartbeat(self: Vehicle) -> Any | None:
+        """Camera HEARTBEAT, or None when the dead camera is silent."""
+        cam = self.camera_state()
+        if cam == "stop":
+            return None
+        status = M.MAV_STATE_CRITICAL if cam == "critical" else M.MAV_STATE_ACTIVE
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, status, 3)
+
+    def msg_sys_status(self: Vehicle) -> Any:
+        """SYS_STATUS with sensor bits from the faults and the battery fields."""
+        present, enabled, health = self.faults.sensor_bits(
+            armed=self.armed, battery_failsafe=self.batt_failsafe > 0, prearm_ok=self.prearm_failure() is None
+        )
+        b = self.battery
+        return M.MAVLink_sys_status_message(
+            present,
+            enabled,
+            health,
+            250,
+            round(b.voltage_v * 1000),
+            round(b.current_a * 100),
+            round(b.soc * 100),
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def charge_state(self: Vehicle) -> int:
+        """MAV_BATTERY_CHARGE_STATE_* now."""
+        if self.battery.charging:
+            return M.MAV_BATTERY_CHARGE_STATE_CHARGING
+        level = self.battery.level()
+        if level == 2:
+            return M.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        if level == 1:
+            return M.MAV_BATTERY_CHARGE_STATE_LOW
+        return M.MAV_BATTERY_CHARGE_STATE_OK
+
+    def msg_battery_status(self: Vehicle) -> Any:
+        """BATTERY_STATUS: per-cell voltages with UINT16_MAX for absent cells."""
+        b = self.battery
+        cells = b.cell_voltages_mv()
+        volts = (cells + [UINT16_MAX] * 10)[:10]
+        ext = ([*cells[10:], 0, 0, 0, 0])[:4]
+        return M.MAVLink_battery_status_message(
+            0,
+            M.MAV_BATTERY_FUNCTION_ALL,
+            M.MAV_BATTERY_TYPE_LIPO,
+            INT16_MAX,
+            volts,
+            round(b.current_a * 100),
+            int(b.consumed_mah),
+            int(b.energy_j / 100.0),
+            round(b.soc * 100),
+            b.time_remaining_s(),
+            self.charge_state(),
+            ext,
+            0,
+            0,
+        )
+
+    def msg_global_position_int(self: Vehicle) -> Any:
+        """GLOBAL_POSITION_INT (alt AMSL mm, relative_alt mm, velocities cm/s NED, heading cdeg)."""
+        lat, lon, alt = self.position
+        return M.MAVLink_global_position_int_message(
+            self.time_boot_ms(),
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000),
+            round(self.alt * 1000),
+            round(self.vy * 100),
+            round(self.vx * 100),
+            round(-self.vz * 100),
+            round(self.heading_deg * 100) % 36000,
+        )
+
+    def msg_gps_raw_int(self: Vehicle) -> Any:
+        """GPS_RAW_INT: 3D fix with 10 satellites, or no fix when GPS is lost."""
+        lat, lon, alt = self.position
+        ok = self.faults.effects().gps_ok
+        fix = M.GPS_FIX_TYPE_3D_FIX if ok else M.GPS_FIX_TYPE_NO_FIX
+        gs = math.hypot(self.vx, self.vy)
+        return M.MAVLink_gps_raw_int_message(
+            int(self.t * 1e6),
+            fix,
+            round(lat * 1e7) if ok else 0,
+            round(lon * 1e7) if ok else 0,
+            round(alt * 1000) if ok else 0,
+            121 if ok else UINT16_MAX,
+            200 if ok else UINT16_MAX,
+            round(gs * 100),
+            round(self.heading_deg * 100) % 36000,
+            10 if ok else 0,
+        )
+
+    def msg_mission_current(self: Vehicle) -> Any:
+        """MISSION_CURRENT: seq, total (items excluding home), mission_state, mission_mode (1 in AUTO)."""
+        n = self.mission_server.count() - 1
+        total = n if n > 0 else UINT16_MAX
+        return M.MAVLink_mission_current_message(
+            self.mission_seq,
+            total,
+            self.mission_state,
+            1 if self._mode is CopterMode.AUTO else 0,
+        )
+
+    def msg_extended_sys_state(self: Vehicle) -> Any:
+        """EXTENDED_SYS_STATE with the landed state."""
+        if self.landed:
+            ls = M.MAV_LANDED_STATE_ON_GROUND
+        elif self._landing():
+            ls = M.MAV_LANDED_STATE_LANDING
+        elif self._plan and self._plan[0].kind == "takeoff":
+            ls = M.MAV_LANDED_STATE_TAKEOFF
+        else:
+            ls = M.MAV_LANDED_STATE_IN_AIR
+        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, ls)
+
+    def msg_home_position(self: Vehicle) -> Any:
+        """HOME_POSITION (AMSL mm)."""
+        lat, lon, alt = self.home
+        return M.MAVLink_home_position_message(
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000),
+            0.0,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            int(self.t * 1e6),
+        )
+
+    def msg_autopilot_version(self: Vehicle) -> Any:
+        """AUTOPILOT_VERSION of an ArduCopter 4.5.7 (official) with MAVLink 2 and mission int support."""
+        caps = (
+            M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+        )
+        version = (4 << 24) | (5 << 16) | (7 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+        custom = list(b"sitlmock")
+        return M.MAVLink_autopilot_version_message(
+            caps,
+            version,
+            0,
+            0,
+            0,
+            custom,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            self.sysid,
+        )
+
+    def msg_camera_information(self: Vehicle) -> Any:
+        """A minimal CAMERA_INFORMATION for the camera component."""
+        vendor = list(b"sitl_mock".ljust(32, b"\0"))
+        model = list(b"search-cam".ljust(32, b"\0"))
+        return M.MAVLink_camera_information_message(
+            self.time_boot_ms(),
+            vendor,
+            model,
+            1,
+            4.5,
+            6.2,
+            4.6,
+            1920,
+            1080,
+            0,
+            M.CAMERA_CAP_FLAGS_CAPTURE_IMAGE,
+            0,
+            b"",
+        )
+
+    def stream_message(self: Vehicle, msg_id: int) -> Any | None:
+        """Build the streamed message with this id (None for unknown / silent)."""
+        builder = STREAM_BUILDERS.get(msg_id)
+        return builder(self) if builder else None
+
+
+#: Streamed messages and their default intervals in simulated seconds (rates scale with --speed).
+DEFAULT_INTERVALS: dict[int, float | None] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+}
+
+STREAM_BUILDERS: dict[int, Callable[[TelemetryMixin], Any]] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: TelemetryMixin.msg_heartbeat,
+    M.MAVLINK_MSG_ID_SYS_STATUS: TelemetryMixin.msg_sys_status,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: TelemetryMixin.msg_battery_status,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: TelemetryMixin.msg_global_position_int,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: TelemetryMixin.msg_gps_raw_int,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: TelemetryMixin.msg_mission_current,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: TelemetryMixin.msg_extended_sys_state,
+}
