@@ -1,0 +1,516 @@
+"""The base station's event loop (section 3.3, Figures 4-5): link -> telemetry -> estimates -> decision -> missions.
+
+The station is event-based: it decides when an input of the MDP state changes (a goal priority, a goal
+achieved, a fault index, a range flag, availability, a location region, a failed task), never on a clock.
+Everything it does is logged to the run log (Rerun) and, when a journal is given, committed to it first.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs_assign import telemetry
+from gcs_assign.decide import Decision, UavInput, decide, preference_names
+from gcs_assign.estimation.vehicle import EstimateSnapshot, VehicleEstimate
+from gcs_assign.goals import PRIORITY_NAMES, GoalBook, GoalEvent
+from gcs_assign.journal import Journal
+from gcs_assign.link import FrameInfo, Link
+from gcs_assign.mission import Mission
+from gcs_assign.sweep import lawnmower
+from gcs_assign.uploader import MissionDownload, MissionUpload, waypoint_items
+from gcs_assign.vehicle_cmd import Sequence, launch_sequence, rtl_sequence
+
+log = logging.getLogger("gcs_assign.station")
+
+TASK_MSGS = frozenset(
+    {"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT",
+     "MISSION_ITEM", "COMMAND_ACK"}
+)  # fmt: skip
+READY_GRACE_S = 10.0  # decide without a vehicle that has not reported all its telemetry after this long
+RETRY_BACKOFF_S = 3.0  # wait before retrying a failed mission upload / command sequence
+MAX_TASK_ATTEMPTS = 5  # then report the task failed and let the next decision re-plan
+VEHICLE_LOG_INTERVAL_S = 0.5  # wall seconds between per-vehicle run-log samples
+
+
+@dataclass
+class Task:
+    """One actuation in progress for one vehicle: a goal sweep mission, or a return to base."""
+
+    kind: str  # "goal" | "rtl" | "resume"
+    goal: int
+    seq: Sequence | MissionDownload
+    items: list[Any] = field(default_factory=list)
+    last_sweep_seq: int = -1
+    attempts: int = 1
+    retry_at: float | None = None
+    reported: bool = False
+    camera_ok_throughout: bool = True
+    reached: int = -1
+
+
+@dataclass
+class VehicleSlot:
+    """The station's bookkeeping for one mission vehicle."""
+
+    sysid: int
+    index: int
+    est: VehicleEstimate
+    task: Task | None = None
+    last_snapshot: EstimateSnapshot | None = None
+    last_logged: float = -math.inf
+    boot_s: float | None = None
+    preference: str = "none"
+    bids: dict[str, float] = field(default_factory=dict)
+
+
+class Station:
+    """The closed loop for one mission on one link. Call `step(now)` repeatedly, or `run(...)`."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        policy: Any,
+        link: Link,
+        *,
+        runlog: Any | None = None,
+        journal: Journal | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.mission = mission
+        self.policy = policy
+        self.link = link
+        self.runlog = runlog
+        self.journal = journal
+        self.clock = clock
+        self.lock = threading.RLock()
+        self.k = mission.k
+        self.vehicles: dict[int, VehicleSlot] = {
+            v.sysid: VehicleSlot(v.sysid, v.index, VehicleEstimate(mission, v.sysid)) for v in mission.vehicles
+        }
+        self.sysids = tuple(mission.sysids)
+        g = mission.goals
+        self.goals = GoalBook(
+            list(mission.initial_priorities),
+            recurring=[x.recurring for x in g],
+            recur_after_s=[float(x.recur_after_s or 0.0) for x in g],
+            recur_priority=[
+                {"none": 0, "low": 1, "high": 2}[x.recur_priority] if x.recur_priority else max(1, x.priority_value)
+                for x in g
+            ],
+        )
+        self.assignment: tuple[int, ...] = (0,) * mission.z
+        self.epoch = 0
+        self.decisions: list[Decision] = []
+        self.uploads = {"ok": 0, "failed": 0, "retried": 0}
+        self.achievements: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []
+        self.started = clock()
+        self._pending: list[str] = []
+        self._first_decision_done = False
+        self.link.accept = self._accept
+        self._resumed = False
+        if journal is not None:
+            self._resume(journal)
+
+    # ------------------------------------------------------------------ time
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated (vehicle) time: the latest time_boot_ms seen from any mission vehicle, in seconds."""
+        ts = [s.est.vehicle_time_s for s in self.vehicles.values() if s.est.vehicle_time_s is not None]
+        return max(ts) if ts else 0.0
+
+    # ------------------------------------------------------------------ link filter
+
+    def _accept(self, info: FrameInfo) -> bool | str:
+        """Only the mission's sysids may talk to the station; other senders are counted and ignored."""
+        return True if info.sysid in self.vehicles else "unknown_sysid"
+
+    # ------------------------------------------------------------------ journal
+
+    def _resume(self, journal: Journal) -> None:
+        r = journal.resume()
+        if r is None:
+            journal.save_goals(self.goals.priorities, self.goals.achieved_count)
+            journal.record("start", 0.0, goals=list(self.goals.priorities))
+            return
+        if len(r.priorities) != self.k or len(r.assignment) != self.mission.z:
+            raise ValueError(f"{journal.path}: journal sizes do not match the mission (k={self.k}, z={self.mission.z})")
+        self.goals.priorities = list(r.priorities)
+        self.goals.achieved_count = list(r.achieved)
+        self.assignment = tuple(r.assignment)
+        self.epoch = r.epoch
+        self._resumed = True
+        journal.record("resume", 0.0, goals=list(r.priorities), assignment=list(r.assignment), epoch=r.epoch)
+        self._event("INFO", f"resumed from journal: goals {list(r.priorities)}, assignment {list(r.assignment)}")
+
+    # ------------------------------------------------------------------ events & logging
+
+    def _event(self, level: str, text: str, **data: Any) -> None:
+        self.events.append({"sim": self.sim_time, "level": level, "text": text, **data})
+        log.log(logging.WARNING if level in ("WARN", "ERROR") else logging.INFO, text)
+        if self.runlog is not None:
+            self.runlog.log_event(text, level=level)
+
+    def _journal(self, kind: str, **data: Any) -> None:
+        if self.journal is not None:
+            self.journal.record(kind, self.sim_time, **data)
+
+    def _goal_event(self, ev: GoalEvent) -> None:
+        self._pending.append(f"goal{ev.goal}:{ev.reason}")
+        if self.journal is not None:
+            self.journal.save_goals(self.goals.priorities, self.goals.achieved_count)
+        self._journal("goal", goal=ev.goal, priority=ev.priority, reason=ev.reason)
+        if self.runlog is not None:
+            self.runlog.log_goal(ev.goal, ev.priority, ev.reason == "achieved")
+        self._event("INFO", f"goal {ev.goal} -> {PRIORITY_NAMES[ev.priority]} ({ev.reason})")
+
+    # ------------------------------------------------------------------ operator API (any thread)
+
+    def set_goal(self, goal: int, priority: object) -> dict[str, Any]:
+        """Operator change of a goal priority (control API); KeyError/ValueError for bad input."""
+        with self.lock:
+            ev = self.goals.set_priority(goal, priority, self.sim_time)
+            if ev is not None:
+                self._goal_event(ev)
+            return self.goals.as_list()[goal - 1]
+
+    def goal_list(self) -> list[dict[str, Any]]:
+        """The goals for the control API."""
+        with self.lock:
+            return self.goals.as_list()
+
+    def status(self) -> dict[str, Any]:
+        """The station's state for `GET /status` (schema in docs/control.md)."""
+        with self.lock:
+            now = self.clock()
+            vehicles = {}
+            for s in self.vehicles.values():
+                snap = s.est.snapshot(now)
+                vehicles[str(s.sysid)] = {
+                    "soc": snap.soc,
+                    "range_flags": list(snap.range_flags),
+                    "fault_index": snap.fault_index,
+                    "available": snap.available,
+                    "region": snap.region,
+                    "assignment": self.assignment[s.index],
+                    "last_heartbeat_age_s": snap.heartbeat_age_s,
+                    "preference": s.preference,
+                    "mode": snap.mode,
+                    "task": None if s.task is None else {"kind": s.task.kind, "goal": s.task.goal},
+                }
+            stats = self.link.stats()
+            return {
+                "goals": self.goals.as_list(),
+                "assignment": list(self.assignment),
+                "epoch": self.epoch,
+                "sim_time": self.sim_time,
+                "vehicles": vehicles,
+                "uploads": dict(self.uploads),
+                "link": {"received": stats.get("received", 0), "rejected": dict(stats.get("rejected", {}))},
+            }
+
+    # ------------------------------------------------------------------ main loop
+
+    def step(self, now: float | None = None) -> None:
+        """Process received frames, advance tasks, detect events and decide if one happened."""
+        now = self.clock() if now is None else now
+        with self.lock:
+            for rec in self.link.poll(2000):
+                self._handle(rec.sysid, rec.compid, rec.msg, now)
+            for ev in self.link.pop_events():
+                self._event("WARN" if ev.kind == "address_conflict" else "INFO", f"link {ev.kind}: {ev.detail}")
+            self.link.tick(now)
+            self._advance_tasks(now)
+            for ev in self.goals.tick(self.sim_time):
+                self._goal_event(ev)
+            self._detect(now)
+            if self._pending and self._can_decide(now):
+                trigger = ",".join(dict.fromkeys(self._pending))
+                self._pending.clear()
+                self._decide(trigger, now)
+            self._log_vehicles(now)
+
+    def run(
+        self, until: Callable[[], bool] | None = None, max_wall_s: float | None = None, period_s: float = 0.01
+    ) -> None:
+        """Loop `step` until `until()` is true or max_wall_s passes."""
+        t0 = self.clock()
+        while True:
+            self.step()
+            if until is not None and until():
+                return
+            if max_wall_s is not None and self.clock() - t0 > max_wall_s:
+                return
+            time.sleep(period_s)
+
+    # ------------------------------------------------------------------ ingest
+
+    def _handle(self, sysid: int, compid: int, msg: Any, now: float) -> None:
+        slot = self.vehicles.get(sysid)
+        if slot is None:
+            return
+        mtype = msg.get_type()
+        reading = telemetry.parse(msg, mtype)
+        if reading is not None:
+            boot = getattr(msg, "time_boot_ms", None)
+            vs = boot / 1000.0 if isinstance(boot, int) and boot >= 0 else None
+            if vs is not None and slot.boot_s is not None and vs < slot.boot_s - 5.0:
+                self._event("WARN", f"vehicle {sysid} rebooted (time_boot_ms went back)")
+                self._pending.append(f"uav{sysid}:reboot")
+                if slot.task is not None and slot.task.kind == "goal":
+                    self._restart_task(slot, now, "vehicle rebooted")
+            if vs is not None:
+                slot.boot_s = vs
+            slot.est.ingest(reading, now, vs)
+            return
+        if mtype == "STATUSTEXT":
+            text = getattr(msg, "text", "")
+            self._event("WARN" if getattr(msg, "severity", 6) <= 4 else "INFO", f"uav{sysid}: {text}")
+            return
+        task = slot.task
+        if mtype in TASK_MSGS and task is not None and task.seq.state == "running" and compid == 1:
+            self.link.send_many(sysid, task.seq.on_message(msg, now))
+            return
+        if mtype == "MISSION_ITEM_REACHED" and task is not None and task.kind in ("goal", "resume"):
+            task.reached = max(task.reached, int(msg.seq))
+            if task.last_sweep_seq >= 0 and msg.seq >= task.last_sweep_seq:
+                self._sweep_done(slot, now)
+
+    # ------------------------------------------------------------------ goals achieved
+
+    def _sweep_done(self, slot: VehicleSlot, now: float) -> None:
+        task = slot.task
+        assert task is not None
+        j = task.goal
+        if not task.camera_ok_throughout:
+            self._event("WARN", f"uav{slot.sysid} finished the sweep of goal {j} with a failed camera: not achieved")
+            self._pending.append(f"uav{slot.sysid}:sweep-without-camera")
+        elif self.assignment[slot.index] != j:
+            self._event("INFO", f"uav{slot.sysid} finished goal {j}'s sweep after reassignment: ignored")
+        else:
+            ev = self.goals.achieve(j, self.sim_time)
+            self.achievements.append({"goal": j, "sysid": slot.sysid, "sim": self.sim_time})
+            if ev is not None:
+                self._goal_event(ev)
+        task.last_sweep_seq = -1  # one achievement per sweep
+
+    # ------------------------------------------------------------------ event detection
+
+    def _detect(self, now: float) -> None:
+        for s in self.vehicles.values():
+            snap = s.est.snapshot(now)
+            if s.task is not None and s.task.kind in ("goal", "resume") and not snap.camera_ok:
+                s.task.camera_ok_throughout = False
+            prev = s.last_snapshot
+            s.last_snapshot = snap
+            if prev is None:
+                continue
+            for name, a, b in (
+                ("fault", prev.fault_index, snap.fault_index),
+                ("range", prev.range_flags, snap.range_flags),
+                ("available", prev.available, snap.available),
+                ("region", prev.region, snap.region),
+            ):
+                if a != b:
+                    self._pending.append(f"uav{s.sysid}:{name}")
+                    if name in ("fault", "available"):
+                        self._journal(name, sysid=s.sysid, before=a, after=b)
+                        self._event("INFO", f"uav{s.sysid} {name}: {a} -> {b}")
+
+    def _can_decide(self, now: float) -> bool:
+        if self._first_decision_done:
+            return True
+        if all(s.est.ready() for s in self.vehicles.values()):
+            return True
+        return now - self.started > READY_GRACE_S and any(s.est.ready() for s in self.vehicles.values())
+
+    # ------------------------------------------------------------------ decision
+
+    def _uav_input(self, s: VehicleSlot, now: float) -> UavInput:
+        snap = s.last_snapshot or s.est.snapshot(now)
+        ready = snap.ready and snap.fault_index is not None and snap.region is not None
+        return UavInput(
+            sysid=s.sysid,
+            fault=snap.fault_index if snap.fault_index is not None else 1,
+            range_flags=tuple(snap.range_flags) if ready else (0,) * self.k,
+            location=snap.region if snap.region is not None else self.mission.base.region,
+            available=bool(snap.available and ready),
+        )
+
+    def _decide(self, trigger: str, now: float) -> None:
+        self._first_decision_done = True
+        slots = sorted(self.vehicles.values(), key=lambda s: s.index)
+        uavs = [self._uav_input(s, now) for s in slots]
+        d = decide(self.policy, self.epoch + 1, trigger, self.goals.snapshot(), self.assignment, uavs)
+        # A UAV that is unavailable cannot take a task: the station keeps it idle (docs/station.md).
+        new = tuple(a if u.available else 0 for a, u in zip(d.assignment, uavs, strict=True))
+        self.epoch += 1
+        self.decisions.append(d)
+        for s, bids, pref in zip(slots, d.bids, d.preferences, strict=True):
+            s.bids, s.preference = bids, pref
+            if self.runlog is not None:
+                self.runlog.log_bids(s.sysid, bids, pref)
+        if self.journal is not None:
+            self.journal.save_assignment(new, self.epoch)
+        self._journal("decision", epoch=self.epoch, trigger=trigger, inputs=d.inputs(), assignment=list(new))
+        if self.runlog is not None:
+            self.runlog.log_decision(self.epoch, trigger, d.inputs(), new)
+        old = self.assignment
+        self.assignment = new
+        if new != old:
+            self._event("INFO", f"decision {self.epoch} ({trigger}): assignment {list(old)} -> {list(new)}")
+        for s in slots:
+            if new[s.index] != old[s.index] or (s.task is None and new[s.index] > 0):
+                self._actuate(s, new[s.index], d.preferences[s.index], now)
+            elif new[s.index] == 0 and s.task is None:
+                self._idle(s, d.preferences[s.index], now)
+
+    # ------------------------------------------------------------------ actuation
+
+    def _actuate(self, s: VehicleSlot, goal: int, preference: str, now: float) -> None:
+        if s.task is not None and s.task.seq.state == "running":
+            self.link.send_many(s.sysid, s.task.seq.cancel(now, "re-tasked"))
+        s.task = None
+        if goal > 0:
+            self._start_goal(s, goal, now)
+        else:
+            self._idle(s, preference, now)
+
+    def _idle(self, s: VehicleSlot, preference: str, now: float) -> None:
+        """No task: a flying UAV returns to base and lands (serv, charge or nothing to do)."""
+        snap = s.last_snapshot or s.est.snapshot(now)
+        if snap.landed is False and snap.mode not in ("RTL", "LAND"):
+            seq = rtl_sequence(s.sysid, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
+            s.task = Task("rtl", 0, seq)
+            self.link.send_many(s.sysid, seq.start(now))
+            self._event("INFO", f"uav{s.sysid}: RTL ({preference})")
+
+    def _sweep_items(self, s: VehicleSlot, goal: int, now: float) -> tuple[list[Any], int, bool]:
+        snap = s.last_snapshot or s.est.snapshot(now)
+        v = s.est.vehicle
+        base = self.mission.base
+        start = (snap.position[0], snap.position[1]) if snap.position else (base.lat, base.lon)
+        region = self.mission.region(self.mission.goal(goal).region)
+        wps = lawnmower(region, v.spacing_m, v.altitude_m, start=start, end=(base.lat, base.lon))
+        airborne = snap.landed is False
+        items = waypoint_items((base.lat, base.lon, 0.0), wps, v.altitude_m, takeoff=not airborne)
+        return items, len(items) - 1, airborne
+
+    def _start_goal(self, s: VehicleSlot, goal: int, now: float, attempts: int = 1) -> None:
+        items, last, airborne = self._sweep_items(s, goal, now)
+        upload = MissionUpload(s.sysid, 1, items, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
+        seq = launch_sequence(
+            upload,
+            s.sysid,
+            s.est.vehicle.altitude_m,
+            airborne=airborne,
+            gcs_sysid=self.link.sysid,
+            gcs_compid=self.link.compid,
+        )
+        s.task = Task("goal", goal, seq, items=items, last_sweep_seq=last, attempts=attempts)
+        self.link.send_many(s.sysid, seq.start(now))
+        self._event("INFO", f"uav{s.sysid}: mission for goal {goal} ({len(items)} items, attempt {attempts})")
+
+    def _restart_task(self, s: VehicleSlot, now: float, why: str) -> None:
+        task = s.task
+        if task is None:
+            return
+        self._event("WARN", f"uav{s.sysid}: {why}: re-uploading goal {task.goal}")
+        self._start_goal(s, task.goal, now, attempts=task.attempts + 1)
+
+    def _advance_tasks(self, now: float) -> None:
+        for s in self.vehicles.values():
+            task = s.task
+            if task is None:
+                continue
+            if task.retry_at is not None:
+                if now >= task.retry_at and self.assignment[s.index] == task.goal and task.goal > 0:
+                    self.uploads["retried"] += 1
+                    self._start_goal(s, task.goal, now, attempts=task.attempts + 1)
+                continue
+            if task.seq.state == "running":
+                self.link.send_many(s.sysid, task.seq.tick(now))
+            if task.reported or task.seq.state == "running":
+                continue
+            task.reported = True
+            if task.kind == "goal":
+                self._report_upload(s, task, now)
+            elif task.kind == "rtl" and task.seq.state == "failed":
+                self._event("WARN", f"uav{s.sysid}: RTL failed: {task.seq.error}")
+                s.task = None
+                self._pending.append(f"uav{s.sysid}:rtl-failed")
+
+    def _report_upload(self, s: VehicleSlot, task: Task, now: float) -> None:
+        ok = task.seq.state == "done"
+        upload = task.seq.steps[0] if hasattr(task.seq, "steps") else None
+        retries = getattr(upload, "retries", 0) if upload is not None else 0
+        result = "ok" if ok else (task.seq.error or "failed")
+        self.uploads["ok" if ok else "failed"] += 1
+        if self.runlog is not None:
+            self.runlog.log_upload(s.sysid, task.goal, len(task.items), result, retries)
+        self._journal("upload", sysid=s.sysid, goal=task.goal, result=result, attempt=task.attempts)
+        if ok:
+            self._event("INFO", f"uav{s.sysid}: goal {task.goal} mission uploaded and started")
+            return
+        self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}")
+        if task.attempts < MAX_TASK_ATTEMPTS:
+            task.retry_at = now + RETRY_BACKOFF_S
+        else:
+            self._event("ERROR", f"uav{s.sysid}: goal {task.goal} given up after {task.attempts} attempts")
+            s.task = None
+            self._pending.append(f"uav{s.sysid}:task-failed")
+
+    # ------------------------------------------------------------------ run log
+
+    def _log_vehicles(self, now: float) -> None:
+        if self.runlog is None:
+            return
+        self.runlog.set_time(self.sim_time)
+        for s in self.vehicles.values():
+            if now - s.last_logged < VEHICLE_LOG_INTERVAL_S:
+                continue
+            snap = s.last_snapshot
+            if snap is None or snap.position is None or snap.position_en is None:
+                continue
+            s.last_logged = now
+            lat, lon, alt = snap.position
+            self.runlog.log_vehicle(
+                s.sysid,
+                lat,
+                lon,
+                alt,
+                snap.position_en[0],
+                snap.position_en[1],
+                snap.soc if snap.soc is not None else float("nan"),
+                snap.range_flags,
+                snap.fault_index if snap.fault_index is not None else 0,
+                snap.available,
+                snap.region if snap.region is not None else 0,
+                snap.mode or "",
+            )
+
+    # ------------------------------------------------------------------ summary
+
+    def all_goals_achieved(self) -> bool:
+        """True when no goal has a priority left (every goal achieved or withdrawn)."""
+        return all(p == 0 for p in self.goals.priorities)
+
+    def assignment_sequence(self) -> list[list[int]]:
+        """The distinct assignments in decision order (consecutive repeats collapsed)."""
+        out: list[list[int]] = []
+        for d in self.decisions:
+            a = [a if u.available else 0 for a, u in zip(d.assignment, d.uavs, strict=True)]
+            if not out or out[-1] != a:
+                out.append(a)
+        return out
+
+    def preference_names(self) -> list[str]:
+        """Preference names of this mission's k (Table 4)."""
+        return preference_names(self.k)
