@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -268,3 +269,44 @@ def test_soc_uses_vehicle_time_for_current_integration() -> None:
 
 def _sys(current_ca: int, remaining: int) -> Any:
     return mav.MAVLink_sys_status_message(HEALTHY, HEALTHY, HEALTHY, 0, 0xFFFF, current_ca, remaining, 0, 0, 0, 0, 0, 0)
+
+
+def test_estimate_survives_arbitrary_parsed_readings() -> None:
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    fields_of = {
+        "HEARTBEAT": list(mav.MAVLink_heartbeat_message.fieldnames),
+        "SYS_STATUS": list(mav.MAVLink_sys_status_message.fieldnames),
+        "BATTERY_STATUS": list(mav.MAVLink_battery_status_message.fieldnames),
+        "GLOBAL_POSITION_INT": list(mav.MAVLink_global_position_int_message.fieldnames),
+        "EXTENDED_SYS_STATE": ["vtol_state", "landed_state"],
+    }
+    scalar = st.one_of(
+        st.integers(-(2**40), 2**40),
+        st.integers(-2, 1000),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.none(),
+        st.text(max_size=2),
+    )
+    value = st.one_of(scalar, st.lists(scalar, max_size=12))
+
+    @settings(max_examples=80, deadline=None)
+    @given(st.data())
+    def run(data: st.DataObject) -> None:
+        v = fed()
+        t = 0.0
+        for _ in range(data.draw(st.integers(1, 12))):
+            name = data.draw(st.sampled_from(sorted(fields_of)))
+            fields = data.draw(st.lists(st.sampled_from(fields_of[name]), unique=True))
+            obj = SimpleNamespace(**{f: data.draw(value) for f in fields})
+            t += data.draw(st.floats(0.0, 5.0))
+            vs = data.draw(st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True)))
+            v.ingest(tm.parse(obj, name), t, vs)
+            s = v.snapshot(t)
+            assert s.soc is None or 0.0 <= s.soc <= 1.0
+            assert s.fault_index is None or 1 <= s.fault_index <= 18
+            assert s.region is None or 1 <= s.region <= M.q
+            assert len(s.range_flags) == M.k and set(s.range_flags) <= {0, 1}
+
+    run()
