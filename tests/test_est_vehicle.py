@@ -255,6 +255,8 @@ def test_reboot_resets_soc_and_foreign_sysid_is_ignored() -> None:
     assert v.soc == pytest.approx(0.6, abs=0.01)
     v.ingest(hb(sysid=9), 50.0)
     assert v.foreign == 1 and not v.available(50.0)
+    v.ingest(None, 50.0)  # telemetry.parse() of an unsupported message
+    assert v.readings == 8
 
 
 def test_soc_uses_vehicle_time_for_current_integration() -> None:

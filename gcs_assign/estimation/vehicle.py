@@ -110,8 +110,10 @@ class VehicleEstimate:
 
     # ------------------------------------------------------------------ ingest
 
-    def ingest(self, reading: Reading, wall_s: float, vehicle_s: float | None = None) -> None:
-        """Feed one parsed reading of this vehicle received at station time wall_s (other sysids ignored)."""
+    def ingest(self, reading: Reading | None, wall_s: float, vehicle_s: float | None = None) -> None:
+        """Feed one parsed reading of this vehicle received at station time wall_s (None / other sysids ignored)."""
+        if reading is None:
+            return
         if reading.sysid is not None and reading.sysid != self.sysid:
             self.foreign += 1
             return
