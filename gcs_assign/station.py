@@ -107,6 +107,7 @@ class Station:
         self.assignment: tuple[int, ...] = (0,) * mission.z
         self.epoch = 0
         self.decisions: list[Decision] = []
+        self.decision_sim: list[float] = []
         self.uploads = {"ok": 0, "failed": 0, "retried": 0}
         self.achievements: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
@@ -353,6 +354,7 @@ class Station:
         new = tuple(a if u.available else 0 for a, u in zip(d.assignment, uavs, strict=True))
         self.epoch += 1
         self.decisions.append(d)
+        self.decision_sim.append(self.sim_time)
         for s, bids, pref in zip(slots, d.bids, d.preferences, strict=True):
             s.bids, s.preference = bids, pref
             if self.runlog is not None:

@@ -1,19 +1,150 @@
-"""`gcs-assign demo`: start the mock fleet with the paper layout, run the station until all goals are achieved."""
+"""`gcs-assign demo`: the main job on its built-in default (mock fleet, paper case study, Rerun log written)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
 
-from gcs_assign.commands import not_built
+from gcs_assign.cli import CommandError
 
-DESCRIPTION = "Start the mock fleet with the paper layout, run the station until all goals are achieved."
+DESCRIPTION = (
+    "Start the mock SITL fleet (its own process) with the paper's Figure 6 layout and a Table 3 initial "
+    "situation, solve or load the policies, run the station until every goal is achieved (or a bound passes), "
+    "write the Rerun recording and print a summary."
+)
+CASES = {1: "normal", 2: "UAV 2 severe fault", 3: "UAV 1 low battery"}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Declare this subcommand's arguments."""
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    """Declare `demo`'s arguments."""
+    parser.add_argument(
+        "--case",
+        type=int,
+        choices=sorted(CASES),
+        default=1,
+        help="Table 3 initial situation: 1 normal, 2 UAV 2 severe fault, 3 UAV 1 low battery",
+    )
+    parser.add_argument("--speed", type=float, default=25.0, help="simulation speed-up of the mock fleet (default 25)")
+    parser.add_argument("--rrd", metavar="PATH", help="Rerun recording path (default ./gcs-assign-demo-caseN.rrd)")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
+    parser.add_argument("--policies", metavar="DIR", help="solved policy artifacts (default: solve, cached)")
+    parser.add_argument("--max-sim-s", type=float, default=2400.0, help="stop after this much simulated time")
+    parser.add_argument("--max-wall-s", type=float, default=110.0, help="stop after this much wall time")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the mock fleet")
+    parser.add_argument(
+        "--scenario", metavar="FILE", help="mock fleet scenario (default: the mock's built-in case matching --case)"
+    )
+    parser.add_argument("--mission", metavar="FILE", help="mission TOML (default: the built-in paper case study)")
+    parser.add_argument(
+        "--mock-arg",
+        action="append",
+        default=[],
+        metavar="ARG",
+        help="extra argument passed to sitl-mock (repeatable), e.g. --mock-arg=--signing-key=K",
+    )
+    parser.add_argument("--journal", metavar="FILE", help="crash-safe journal (SQLite)")  # fmt: skip
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_mock(case: int, port: int, speed: float, seed: int, scenario: str | None, extra: list[str],
+               duration_s: float) -> subprocess.Popen[bytes]:  # fmt: skip
+    """Start `sitl-mock` as its own process, sending to the station's UDP port on loopback."""
+    cmd = [
+        sys.executable, "-m", "sitl_mock.cli", "--vehicles", "2", "--out", f"udpout:127.0.0.1:{port}",
+        "--scenario", scenario or f"builtin:case{case}", "--speed", str(speed), "--seed", str(seed),
+        "--duration", str(duration_s), *extra,
+    ]  # fmt: skip
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def _station_args(args: argparse.Namespace, rrd: str) -> argparse.Namespace:
+    return argparse.Namespace(
+        mission=args.mission, policies=args.policies, rrd=rrd, rerun_connect=None, control="127.0.0.1:0",
+        token=None, journal=args.journal, sysid=254, compid=191,
+    )  # fmt: skip
+
+
+def summary_text(res: dict[str, Any], goal_rows: list[tuple[int, float, list[int], list[int]]]) -> str:
+    """The readable summary: assignment sequence, goal flags per decision epoch, uploads, time."""
+    lines = [
+        f"case {res['case']} ({CASES[res['case']]}): all goals achieved: {res['all_goals_achieved']}",
+        "assignment sequence: " + " -> ".join(str(a) for a in res["assignments"]),
+        "decision epochs (sim s, goals before -> assignment):",
+    ]
+    lines += [f"  #{e:<3} t={t:7.1f}  goals {g}  assignment {a}" for e, t, g, a in goal_rows]
+    lines.append(f"uploads: {res['uploads']}  decisions: {res['decisions']}")
+    lines.append(f"time: {res['sim_seconds']:.1f} s simulated, {res['wall_seconds']:.1f} s wall")
+    lines.append(f"run log: {res['rrd']}  (gcs-assign review {res['rrd']})")
+    return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Not built yet: exits 2 with a one-line message."""
-    return not_built("demo", 5)
+    """Run the demo and print the summary (or the JSON result)."""
+    from gcs_assign.commands.run import open_station
+
+    if args.speed <= 0 or not args.speed < 1000:
+        raise CommandError(f"--speed must be in (0, 1000), got {args.speed}")
+    rrd = args.rrd or f"gcs-assign-demo-case{args.case}.rrd"
+    t0 = time.monotonic()
+    port = _free_udp_port()
+    sargs = _station_args(args, rrd)
+    with open_station(sargs, f"udpin:127.0.0.1:{port}", meta={"case": args.case, "speed": args.speed}) as r:
+        mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, args.mock_arg,
+                          duration_s=args.max_wall_s + 30)  # fmt: skip
+        st = r.station
+        st.started = st.clock()
+        try:
+            finished_epoch: list[int] = []
+
+            def done() -> bool:
+                if mock.poll() is not None:
+                    return True
+                if st.all_goals_achieved() and not finished_epoch:
+                    finished_epoch.append(st.epoch)
+                # one more decision after the last goal (the paper's trajectories end in [0, 0])
+                if finished_epoch and (st.epoch > finished_epoch[0] or all(a == 0 for a in st.assignment)):
+                    return True
+                return st.sim_time > args.max_sim_s
+
+            st.run(until=done, max_wall_s=args.max_wall_s)
+        finally:
+            if mock.poll() is None:
+                mock.terminate()
+            try:
+                _, err = mock.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                mock.kill()
+                _, err = mock.communicate()
+        if mock.returncode not in (0, -15, None) and not st.decisions:
+            raise CommandError(
+                f"the mock fleet exited with status {mock.returncode}: {err.decode(errors='replace')[-300:]}"
+            )
+        res = {
+            "case": args.case,
+            "all_goals_achieved": st.all_goals_achieved(),
+            "assignments": st.assignment_sequence(),
+            "decisions": len(st.decisions),
+            "uploads": st.uploads["ok"],
+            "rrd": str(Path(rrd).resolve()),
+            "sim_seconds": round(st.sim_time, 3),
+            "wall_seconds": round(time.monotonic() - t0, 3),
+        }
+        rows = [
+            (d.epoch, t, list(d.goals), list(d.assignment)) for d, t in zip(st.decisions, st.decision_sim, strict=True)
+        ]
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(summary_text(res, rows))
+    return 0 if res["all_goals_achieved"] else 1
