@@ -1,0 +1,397 @@
+"""Policy artifacts: solve both levels, write .npy files + manifest.json, load them memory-mapped and
+answer look-ups (bids eq. 18, preferences, the central policy eq. 12, `policy query`)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from policies._blas import blas_threads
+from policies.central import build_central
+from policies.config import Model, ModelError, model_fault_class, model_from_dict
+from policies.factored import expand
+from policies.solver import TIE_RTOL, FactoredSolver
+from policies.spaces import (
+    StateError,
+    assignments,
+    central_state_index,
+    check_assignment,
+    preference_names,
+    uav_decisions,
+    uav_state_index,
+)
+from policies.uav import build_uav
+
+FORMAT = "gcs-assign-policies/1"
+MANIFEST = "manifest.json"
+MODEL_FILE = "model.json"
+MAX_SOLVE_ELEMENTS = 50_000_000  # reduced value tensor x actions: beyond this a model is refused
+
+Progress = Callable[[str, int, float], None]
+
+
+class ArtifactError(Exception):
+    """A policy artifact directory that is missing, corrupt, truncated or for another model."""
+
+
+@dataclass
+class LevelSolution:
+    """One solved level: figures plus the full-length arrays to save."""
+
+    states: int
+    actions: int
+    iterations: int
+    residual: float
+    seconds: float
+    converged: bool
+    values: np.ndarray
+    policy: np.ndarray
+    bids: np.ndarray | None = None
+
+
+def _check_size(name: str, solver: FactoredSolver) -> None:
+    reduced = int(np.prod(solver.rshape)) * len(solver.plans)
+    if reduced > MAX_SOLVE_ELEMENTS:
+        raise ModelError(
+            "model", name, f"level too large to solve: {reduced:,} value entries x actions (limit {MAX_SOLVE_ELEMENTS:,})"
+        )
+
+
+def uav_tie_order(k: int) -> list[int]:
+    """Tie order of level-1 decisions: continue first (do not change without reason), then eq. 14 order."""
+    return [k + 2, *range(k + 2)]
+
+
+def solve_uav(model: Model, progress: Callable[[int, float], None] | None = None) -> LevelSolution:
+    """Solve level 1 (eq. 10-11) and compute the bids of every state and decision (eq. 18)."""
+    t0 = time.perf_counter()
+    um = build_uav(model)
+    solver = FactoredSolver(um.mdp)
+    _check_size("uav", solver)
+    res = solver.solve(progress)
+    seconds = time.perf_counter() - t0
+    bids = solver.q_table(res.values)  # eq. 18
+    policy = expand(solver.greedy(res.values, uav_tie_order(model.k)), solver.sizes).astype(np.int8)
+    values = expand(res.values, solver.sizes)
+    return LevelSolution(
+        um.mdp.n_states, len(um.decisions), res.iterations, res.residual, seconds, res.converged, values, policy, bids
+    )
+
+
+def solve_central(model: Model, progress: Callable[[int, float], None] | None = None) -> LevelSolution:
+    """Solve level 2 (eq. 10-11) and its optimal assignment policy (eq. 12) for every state."""
+    t0 = time.perf_counter()
+    cm = build_central(model)
+    solver = FactoredSolver(cm.mdp)
+    _check_size("central", solver)
+    res = solver.solve(progress)
+    seconds = time.perf_counter() - t0
+    policy = expand(solver.greedy(res.values), solver.sizes).astype(np.int8)  # eq. 12
+    values = expand(res.values, solver.sizes)
+    return LevelSolution(
+        cm.mdp.n_states, len(cm.actions), res.iterations, res.residual, seconds, res.converged, values, policy
+    )
+
+
+def solve_model(model: Model, progress: Progress | None = None, parallel: bool = True) -> dict[str, LevelSolution]:
+    """Solve both levels (independent problems), in two threads when `parallel`."""
+
+    def cb(level: str) -> Callable[[int, float], None] | None:
+        return None if progress is None else (lambda it, r: progress(level, it, r))
+
+    with blas_threads(1):
+        if parallel:
+            with ThreadPoolExecutor(max_workers=2) as pool:
+                fu = pool.submit(solve_uav, model, cb("uav"))
+                fc = pool.submit(solve_central, model, cb("central"))
+                return {"uav": fu.result(), "central": fc.result()}
+        return {"uav": solve_uav(model, cb("uav")), "central": solve_central(model, cb("central"))}
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version(), "numpy": np.__version__}
+    for dist in ("scipy", "gcs-assign"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "unknown"
+    return out
+
+
+def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = None) -> dict[str, Any]:
+    """Solve both levels and write the artifact (bids, values, policies, model.json, manifest.json)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ArtifactError(f"{out}: exists and is not a directory")
+    t0 = time.perf_counter()
+    sol = solve_model(model, progress)
+    acts = np.array(assignments(model.k, model.z), dtype=np.int8)
+    arrays = {
+        "uav_values.npy": sol["uav"].values,
+        "uav_bids.npy": sol["uav"].bids,
+        "uav_policy.npy": sol["uav"].policy,
+        "central_values.npy": sol["central"].values,
+        "central_policy.npy": sol["central"].policy,
+        "central_actions.npy": acts,
+    }
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MANIFEST).unlink(missing_ok=True)  # an interrupted write leaves no valid manifest
+        files: dict[str, Any] = {}
+        for name, arr in arrays.items():
+            path = out / name
+            np.save(path, arr, allow_pickle=False)
+            files[name] = {
+                "sha256": _sha256(path),
+                "bytes": path.stat().st_size,
+                "shape": list(arr.shape),
+                "dtype": arr.dtype.str,
+            }
+        model_path = out / MODEL_FILE
+        model_path.write_text(json.dumps(model.to_dict(), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        files[MODEL_FILE] = {"sha256": _sha256(model_path), "bytes": model_path.stat().st_size}
+    except OSError as exc:
+        raise ArtifactError(f"{out}: cannot write artifact: {exc.strerror or exc}") from None
+    u, c = sol["uav"], sol["central"]
+    manifest = {
+        "format": FORMAT,
+        "model_hash": model.hash,
+        "model_name": model.name,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "versions": _versions(),
+        "solver": {
+            "method": "factored value iteration (eq. 10), V0 = 0",
+            "stopping": "sup norm of successive iterates < threshold (eq. 11)",
+            "gamma": model.gamma,
+            "threshold": model.threshold,
+            "total_seconds": round(time.perf_counter() - t0, 3),
+        },
+        "levels": {
+            "uav": {
+                "states": u.states,
+                "actions": u.actions,
+                "iterations": u.iterations,
+                "residual": u.residual,
+                "seconds": round(u.seconds, 4),
+                "converged": u.converged,
+            },
+            "central": {
+                "states": c.states,
+                "actions": c.actions,
+                "x": c.actions - 1,
+                "iterations": c.iterations,
+                "residual": c.residual,
+                "seconds": round(c.seconds, 4),
+                "converged": c.converged,
+            },
+        },
+        "files": files,
+    }
+    tmp = out / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, out / MANIFEST)
+    return manifest
+
+
+# ------------------------------------------------------------------------------------------- loading
+
+
+def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: bool = True) -> Policies:
+    """Open an artifact: checks every file's size and sha256 (`verify`) and the model hash, then
+    memory-maps the arrays. Raises ArtifactError naming the offending file."""
+    d = Path(out_dir)
+    mpath = d / MANIFEST
+    if not d.is_dir():
+        raise ArtifactError(f"{d}: not a directory")
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ArtifactError(f"{mpath}: missing (not a policy artifact, or its solve did not finish)") from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{mpath}: unreadable ({exc})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise ArtifactError(f"{mpath}: not a {FORMAT} manifest")
+    files = manifest.get("files")
+    if not isinstance(files, dict) or MODEL_FILE not in files:
+        raise ArtifactError(f"{mpath}: no file list")
+    for name, meta in files.items():
+        path = d / name
+        if not path.is_file():
+            raise ArtifactError(f"{path}: missing")
+        size = path.stat().st_size
+        if size != meta.get("bytes"):
+            raise ArtifactError(f"{path}: {size} bytes, manifest says {meta.get('bytes')} (truncated or replaced)")
+        if verify and _sha256(path) != meta.get("sha256"):
+            raise ArtifactError(f"{path}: sha256 does not match the manifest (corrupt or modified)")
+    try:
+        model = model_from_dict(json.loads((d / MODEL_FILE).read_text(encoding="utf-8")))
+    except (json.JSONDecodeError, ModelError) as exc:
+        raise ArtifactError(f"{d / MODEL_FILE}: invalid model ({exc})") from None
+    if model.hash != manifest.get("model_hash"):
+        raise ArtifactError(f"{d / MODEL_FILE}: model hash {model.hash[:12]} != manifest {str(manifest.get('model_hash'))[:12]}")
+    if expect_hash is not None and model.hash != expect_hash:
+        raise ArtifactError(
+            f"{d}: artifact is for model {model.name} ({model.hash[:12]}), expected model hash {expect_hash[:12]}"
+        )
+    k = model.k
+    n, big_n = model.n_uav_states, model.n_central_states
+    n_act = len(assignments(k, model.z))
+    expect = {
+        "uav_values.npy": ((n,), "<f8"),
+        "uav_bids.npy": ((n, k + 3), "<f8"),
+        "uav_policy.npy": ((n,), "|i1"),
+        "central_values.npy": ((big_n,), "<f8"),
+        "central_policy.npy": ((big_n,), "|i1"),
+        "central_actions.npy": ((n_act, model.z), "|i1"),
+    }
+    arrays = {}
+    for name, (shape, dtype) in expect.items():
+        if name not in files:
+            raise ArtifactError(f"{d / name}: not listed in the manifest")
+        try:
+            arr = np.load(d / name, mmap_mode="r", allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
+            raise ArtifactError(f"{d / name}: unreadable ({exc})") from None
+        if arr.shape != shape or arr.dtype.str != dtype:
+            raise ArtifactError(f"{d / name}: shape {arr.shape} {arr.dtype.str}, expected {shape} {dtype}")
+        arrays[name] = arr
+    return Policies(model, manifest, d, arrays)
+
+
+class Policies:
+    """A loaded artifact: memory-mapped bids and policies plus the look-ups the station needs."""
+
+    def __init__(self, model: Model, manifest: dict[str, Any], path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+        self.model = model
+        self.manifest = manifest
+        self.path = path
+        self.uav_value: np.ndarray = arrays["uav_values.npy"]
+        self.bids: np.ndarray = arrays["uav_bids.npy"]
+        self.uav_policy: np.ndarray = arrays["uav_policy.npy"]
+        self.central_value: np.ndarray = arrays["central_values.npy"]
+        self.central_policy: np.ndarray = arrays["central_policy.npy"]
+        self.actions: tuple[tuple[int, ...], ...] = tuple(tuple(int(x) for x in row) for row in arrays["central_actions.npy"])
+        self.decision_names = uav_decisions(model)
+        self.preference_names = preference_names(model)
+
+    def uav_values(
+        self, fault: int, range_flags: Sequence[int], goals: Sequence[int], location: int, commitment: int
+    ) -> np.ndarray:
+        """Task values (bids, eq. 18) of one UAV state, order goal1..goalk, serv, charge, continue."""
+        s = uav_state_index(self.model, fault, range_flags, goals, location, commitment)
+        return np.array(self.bids[s], dtype=np.float64)
+
+    def preference(self, values: Sequence[float] | np.ndarray, commitment: int) -> int:
+        """Top preference 0..k+2 (goal1..goalk, serv, charge, none) from bids: the best decision, ties to
+        `continue`; `continue` means goal c when committed to c > 0, else none."""
+        k = self.model.k
+        v = np.asarray(values, dtype=np.float64)
+        if v.shape != (k + 3,) or not np.all(np.isfinite(v)):
+            raise StateError(f"values: expected {k + 3} finite numbers")
+        if isinstance(commitment, bool) or not isinstance(commitment, int | np.integer) or not 0 <= commitment <= k:
+            raise StateError(f"commitment: {commitment!r} is not in 0..{k}")
+        best = float(v.max())
+        tol = TIE_RTOL * (1.0 + abs(best))
+        choice = next(d for d in uav_tie_order(k) if v[d] >= best - tol)
+        if choice == k + 2:
+            return int(commitment) - 1 if commitment > 0 else k + 2
+        return int(choice)
+
+    def central_assignment(
+        self,
+        goals: Sequence[int],
+        assignment: Sequence[int],
+        faults: Sequence[int],
+        preferences: Sequence[int],
+        available: Sequence[bool],
+    ) -> tuple[int, ...]:
+        """Optimal assignment (eq. 12) for the central state; faults are indices 1..18 (classes derived)."""
+        z = self.model.z
+        if isinstance(faults, str | bytes) or not isinstance(faults, Sequence | np.ndarray) or len(faults) != z:
+            raise StateError(f"faults: expected a list of {z} fault indices 1..18")
+        classes = []
+        for i, f in enumerate(faults):
+            try:
+                classes.append(model_fault_class(f))
+            except ModelError:
+                raise StateError(f"faults[{i}]: {f!r} is not in 1..18") from None
+        s = central_state_index(self.model, goals, assignment, classes, preferences, available)
+        return self.actions[int(self.central_policy[s])]
+
+    def query(self, situation: Any) -> dict[str, Any]:
+        """Answer one `policy query` situation (JSON in/out, docs/model.md); errors name the bad field."""
+        m = self.model
+        if not isinstance(situation, Mapping):
+            raise StateError("situation: expected a JSON object with goals, assignment, uavs")
+        for key in situation:
+            if key not in ("goals", "assignment", "uavs"):
+                raise StateError(f"{key}: unknown field (expected goals, assignment, uavs)")
+        for key in ("goals", "assignment", "uavs"):
+            if key not in situation:
+                raise StateError(f"{key}: missing")
+        goals = situation["goals"]
+        if isinstance(goals, str | bytes) or not isinstance(goals, Sequence) or len(goals) != m.k:
+            raise StateError(f"goals: expected a list of {m.k} priorities 0..2")
+        for j, g in enumerate(goals):
+            if isinstance(g, bool) or not isinstance(g, int) or not 0 <= g <= 2:
+                raise StateError(f"goals[{j}]: {g!r} is not in 0..2")
+        assignment = check_assignment(m, situation["assignment"])
+        uavs = situation["uavs"]
+        if isinstance(uavs, str | bytes) or not isinstance(uavs, Sequence) or len(uavs) != m.z:
+            raise StateError(f"uavs: expected a list of {m.z} UAV objects")
+        out_uavs, faults, prefs, avail = [], [], [], []
+        fields = ("fault", "range", "location", "commitment", "available")
+        for i, u in enumerate(uavs):
+            where = f"uavs[{i}]"
+            if not isinstance(u, Mapping):
+                raise StateError(f"{where}: expected an object with {', '.join(fields)}")
+            for key in u:
+                if key not in fields:
+                    raise StateError(f"{where}.{key}: unknown field (expected {', '.join(fields)})")
+            for key in fields:
+                if key not in u:
+                    raise StateError(f"{where}.{key}: missing")
+            if not isinstance(u["available"], bool):
+                raise StateError(f"{where}.available: {u['available']!r} is not true/false")
+            try:
+                vals = self.uav_values(u["fault"], u["range"], goals, u["location"], u["commitment"])
+            except StateError as exc:
+                raise StateError(f"{where}.{exc}") from None
+            pref = self.preference(vals, int(u["commitment"]))
+            names = self.decision_names
+            out_uavs.append(
+                {
+                    "values": {names[d]: _json_float(vals[d]) for d in range(len(names))},
+                    "preference": self.preference_names[pref],
+                }
+            )
+            faults.append(int(u["fault"]))
+            prefs.append(pref)
+            avail.append(bool(u["available"]))
+        chosen = self.central_assignment(goals, assignment, faults, prefs, avail)
+        return {"uavs": out_uavs, "assignment": list(chosen)}
+
+
+def _json_float(x: float) -> float:
+    return float(x) if math.isfinite(x) else 0.0
