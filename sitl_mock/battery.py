@@ -77,7 +77,7 @@ def load_current(ocv: float, r: float, power_w: float) -> float:
     disc = ocv * ocv - 4.0 * r * power_w
     if disc <= 0.0:  # beyond the maximum transferable power: the pack browns out at OCV/2
         return ocv / (2.0 * r)
-    return (ocv - math.sqrt(disc)) / (2.0 * r)
+    return 2.0 * power_w / (ocv + math.sqrt(disc))  # the smaller root, without cancellation
 
 
 class Battery:

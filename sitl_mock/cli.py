@@ -3,29 +3,119 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
+import time
 from collections.abc import Sequence
 
 from sitl_mock import __version__
 
+EPILOG = """\
+examples:
+  sitl-mock --vehicles 2 --out udpout:127.0.0.1:14550
+  sitl-mock --scenario builtin:case2 --speed 10 --out udpout:127.0.0.1:14550 --out udpout:127.0.0.1:14560
+  sitl-mock --vehicles 3 --out udpin:0.0.0.0:14600      (vehicle i listens on port 14600 + i - 1)
+
+link URLs: udpout:HOST:PORT (send to), udpin:HOST:PORT / tcpin:HOST:PORT (listen; port + index per vehicle),
+tcp:HOST:PORT (connect). Built-in scenarios: builtin:paper, builtin:case1, builtin:case2, builtin:case3.
+"""
+
 
 def build_parser() -> argparse.ArgumentParser:
     """Build the `sitl-mock` argument parser."""
-    p = argparse.ArgumentParser(prog="sitl-mock", description="A mock ArduPilot SITL fleet speaking MAVLink 2.")
+    p = argparse.ArgumentParser(
+        prog="sitl-mock",
+        description="A mock ArduPilot SITL fleet speaking MAVLink 2.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--version", action="version", version=f"sitl-mock {__version__}")
-    p.add_argument("--vehicles", type=int, default=2, help="number of vehicles (sysids 1..N)")
+    p.add_argument("--vehicles", type=int, default=None, help="number of vehicles, sysids 1..N (default: scenario's)")
     p.add_argument("--out", action="append", default=[], metavar="URL", help="output link, repeatable")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML")
-    p.add_argument("--speed", type=float, default=1.0, help="simulation speed-up factor")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--scenario", metavar="FILE|builtin:NAME", help="scenario TOML or built-in name")
+    p.add_argument("--speed", type=float, default=1.0, help="simulation speed-up factor (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (impairment, random faults)")
+    p.add_argument("--sysid-base", type=int, default=1, help="sysid of the first vehicle (default 1)")
+    p.add_argument("--duration", type=float, default=None, metavar="SECONDS", help="stop after this many seconds")
+    p.add_argument(
+        "--status", type=float, default=0.0, metavar="SECONDS", help="print a status line every SECONDS (0 = off)"
+    )
     return p
 
 
+def _status_line(fleet) -> str:
+    parts = [f"t={fleet.sim_time:7.1f}s"]
+    for v in fleet.vehicles:
+        parts.append(f"{v.sysid}:{v.mode}/{v.state}/{v.soc * 100:.0f}%")
+    return " ".join(parts)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Parse arguments and run the fleet; returns the exit status."""
-    build_parser().parse_args(argv)
-    print("sitl-mock: not built yet (tracked in issue #4)", file=sys.stderr)
-    return 2
+    """Parse arguments and run the fleet until Ctrl-C, SIGTERM or --duration; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    from sitl_mock.fleet import Fleet  # imported late: --help stays fast
+    from sitl_mock.scenario import ScenarioError
+
+    outs = args.out or ["udpout:127.0.0.1:14550"]
+    try:
+        if args.vehicles is not None and not 1 <= args.vehicles <= 255:
+            raise ValueError("--vehicles must be 1..255")
+        if args.speed <= 0:
+            raise ValueError("--speed must be > 0")
+        if args.duration is not None and args.duration < 0:
+            raise ValueError("--duration must be >= 0")
+        fleet = Fleet(
+            n=args.vehicles,
+            outs=outs,
+            scenario=args.scenario,
+            speed=args.speed,
+            seed=args.seed,
+            sysid_base=args.sysid_base,
+        )
+        fleet.start()
+    except (ScenarioError, ValueError, OSError) as e:
+        print(f"sitl-mock: error: {e}", file=sys.stderr)
+        return 2
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    n = len(fleet.vehicles)
+    print(
+        f"sitl-mock: {n} vehicle(s), sysids {fleet.vehicles[0].sysid}..{fleet.vehicles[-1].sysid}, "
+        f"speed {args.speed:g}, scenario {fleet.scenario.name}, out {' '.join(outs)}",
+        file=sys.stderr,
+        flush=True,
+    )
+    end = None if args.duration is None else time.monotonic() + args.duration
+    next_status = time.monotonic() + args.status if args.status > 0 else None
+    try:
+        while not stop.is_set():
+            now = time.monotonic()
+            if end is not None and now >= end:
+                break
+            waits = [0.5]
+            if end is not None:
+                waits.append(end - now)
+            if next_status is not None:
+                if now >= next_status:
+                    print(_status_line(fleet), file=sys.stderr, flush=True)
+                    next_status += args.status
+                waits.append(max(0.0, next_status - now))
+            stop.wait(max(0.0, min(waits)))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        fleet.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+    errors = fleet.engine.errors
+    print(f"sitl-mock: stopped after {fleet.sim_time:.1f} simulated s", file=sys.stderr, flush=True)
+    return 1 if errors else 0
 
 
 if __name__ == "__main__":
