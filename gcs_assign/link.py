@@ -21,6 +21,17 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from gcs_assign.signing import (
+    REASON_AHEAD,
+    REASON_BEHIND,
+    REPLAY,
+    SIGNED,
+    UNSIGNED,
+    Signer,
+    SigningConfig,
+    Verifier,
+)
+
 Addr = tuple[str, int] | str
 """A peer address: (host, port) for UDP and TCP-server peers, a URL-like string for single-peer streams."""
 
@@ -29,12 +40,17 @@ DEFAULT_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191: beside QGC (255/19
 HEARTBEAT_INTERVAL_S = 1.0
 UDP_MAX = 65535
 _HEADER_MIN = mavlink.HEADER_LEN_V1 + 2  # the parser's idle expected_length
+SIGNED_REPIN_HOLD_S = 2.0  # a verified newcomer re-pins only if the pinned address sent no verified frame this long
+SYNC_PEER_S = 10.0  # how long heartbeats go to an address whose signed frames were too far behind our clock
+MAX_SYNC_PEERS = 16
+_MAX_SEEN = 4096  # bound on the (sysid, address) pairs remembered for once-only events
 
 REJECT_KEYS = (
     "unsigned",
     "bad_signature",
     "unknown_sysid",
     "malformed",
+    "replay",
     "address_conflict",
     "unknown_msgid",
     "filtered",
@@ -47,18 +63,21 @@ class LinkError(Exception):
 
 @dataclass(frozen=True, slots=True)
 class Received:
-    """One accepted frame: source sysid/compid, the decoded message, the source address, wall time of receipt."""
+    """One accepted frame: source sysid/compid, the decoded message, the source address, wall time of receipt;
+    `verified` when its signature and timestamp passed our signing check."""
 
     sysid: int
     compid: int
     msg: Any
     addr: Addr
     time: float
+    verified: bool = False
 
 
 @dataclass(frozen=True, slots=True)
 class FrameInfo:
-    """What the accept hook sees for each decoded frame, before address pinning."""
+    """What the accept hook sees for each decoded frame, before address pinning (`signed`: the frame's flag;
+    `verified`: it passed the Link's own signature and replay check)."""
 
     sysid: int
     compid: int
@@ -70,6 +89,7 @@ class FrameInfo:
     mavlink_version: int
     signed: bool
     pinned_addr: Addr | None
+    verified: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -522,6 +542,8 @@ class Link:
         repin_after_s: float | None = None,
         max_events: int = 1000,
         clock: Callable[[], float] = time.time,
+        signing: SigningConfig | None = None,
+        signing_clock: Callable[[], float] = time.time,
     ) -> None:
         if not (1 <= sysid <= 255 and 0 <= compid <= 255):
             raise LinkError(f"bad own identity sysid={sysid} compid={compid}")
@@ -532,7 +554,10 @@ class Link:
         self.url = url
         self.transport = transport
         self.sysid, self.compid = sysid, compid
-        self.mav = mavlink.MAVLink(None, sysid, compid)  # outgoing encoder: seq and (later) signing
+        self.mav = mavlink.MAVLink(None, sysid, compid)  # outgoing encoder: seq; frames are signed by _signer
+        self.signing = signing
+        self._signer = Signer(signing, signing_clock) if signing is not None else None
+        self._verifier = Verifier(signing, signing_clock) if signing is not None else None
         self.accept = accept
         self.parser_setup = parser_setup
         self.heartbeat_interval_s = heartbeat_interval_s
@@ -554,6 +579,11 @@ class Link:
         self._pinned: dict[int, Addr] = {}
         self._last_seen: dict[int, float] = {}
         self._conflicts_seen: set[tuple[int, Addr]] = set()
+        self._conflicts: dict[int, dict[str, Any]] = {}
+        self._repins_signed: dict[int, int] = {}
+        self._verified_at: dict[int, float] = {}  # sysid -> last verified frame from its pinned address
+        self._signing_seen: set[tuple[str, int, Addr]] = set()
+        self._sync_peers: collections.OrderedDict[Addr, float] = collections.OrderedDict()
         self._pending: collections.deque[Received] = collections.deque()
         self._datagram_parser = self._make_parser()
         self._stream_parsers: collections.OrderedDict[Addr, Any] = collections.OrderedDict()
@@ -601,23 +631,112 @@ class Link:
     def _feed(self, data: bytes, addr: Addr, now: float) -> None:
         self.counters["bytes_in"] += len(data)
         parser = self._parser_for(addr)
+        chunk = data
+        while True:
+            before = parser.buf_len() + len(chunk)
+            try:
+                m = parser.parse_char(chunk)
+            except Exception:  # pymavlink should not raise with robust_parsing; never let it kill the loop
+                self._reject("malformed")
+                if parser.buf_len() >= before:  # no progress: drop the buffer rather than loop
+                    _reset_parser(parser)
+                    break
+                chunk = b""
+                continue
+            chunk = b""
+            if m is None:
+                break
+            self._frame(m, addr, now)
+        if not self.transport.stream and _reset_parser(parser) > 0:
+            self._reject("malformed")  # truncated frame at the end of a datagram
+
+    def _frame(self, m: Any, addr: Addr, now: float) -> None:
+        """Count or deliver one parser output; exactly one counter moves per frame, and nothing raises."""
         try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception:  # pymavlink should not raise with robust_parsing; never let it kill the loop
-            msgs = []
-            _reset_parser(parser)
-            self._reject("malformed")
-        for m in msgs:
             mtype = m.get_type()
             if mtype == "BAD_DATA":
                 self._bad_data(m)
-                continue
-            if mtype.startswith("UNKNOWN_"):
+            elif mtype.startswith("UNKNOWN_"):
                 self._reject("unknown_msgid")
-                continue
-            self._deliver(m, addr, now)
-        if not self.transport.stream and _reset_parser(parser) > 0:
-            self._reject("malformed")  # truncated frame at the end of a datagram
+            else:
+                self._deliver(m, addr, now)
+        except Exception as exc:  # a hostile frame or a failing accept hook must not stop the station
+            self._reject("malformed")
+            self._event("frame_error", None, addr, None, f"{type(exc).__name__}: {exc}"[:200])
+
+    def _once(self, kind: str, sysid: int, addr: Addr) -> bool:
+        """True the first time (kind, sysid, addr) is seen (bounded memory)."""
+        key = (kind, sysid, addr)
+        if key in self._signing_seen:
+            return False
+        if len(self._signing_seen) >= _MAX_SEEN:
+            self._signing_seen.clear()
+        self._signing_seen.add(key)
+        return True
+
+    def _check_signing(self, sysid: int, compid: int, raw: bytes, addr: Addr) -> bool | None:
+        """Our signature/replay check: True verified, False acceptable unsigned, None rejected (and counted)."""
+        assert self._verifier is not None and self.signing is not None
+        res = self._verifier.check(raw)
+        if res.verdict == SIGNED:
+            return True
+        if res.verdict == UNSIGNED:
+            if not self.signing.require:
+                return False
+            self._reject("unsigned")
+            if self._once("unsigned", sysid, addr):
+                self._event(
+                    "signing_rejected",
+                    sysid,
+                    addr,
+                    self._pinned.get(sysid),
+                    f"unsigned frames for sysid {sysid} from {format_addr(addr)} rejected (signing required)",
+                )
+            return None
+        self._reject(res.verdict)
+        if res.verdict == REPLAY and res.reason in (REASON_BEHIND, REASON_AHEAD):
+            if res.reason == REASON_BEHIND and self._pinned.get(sysid) != addr:
+                self._sync_peers[addr] = self.clock() + SYNC_PEER_S  # our heartbeat lets it catch up
+                self._sync_peers.move_to_end(addr)
+                while len(self._sync_peers) > MAX_SYNC_PEERS:
+                    self._sync_peers.popitem(last=False)
+            if self._once(res.reason, sysid, addr):
+                side = "behind" if res.reason == REASON_BEHIND else "ahead of"
+                self._event(
+                    "signing_timestamp",
+                    sysid,
+                    addr,
+                    self._pinned.get(sysid),
+                    f"sysid {sysid} from {format_addr(addr)}: signed timestamps {abs(res.offset_s or 0):.0f} s "
+                    f"{side} our clock, rejected (tolerance {self.signing.timestamp_tolerance_s:g} s)",
+                )
+        elif res.verdict == "bad_signature" and self._once("bad_signature", sysid, addr):
+            self._event(
+                "signing_rejected",
+                sysid,
+                addr,
+                self._pinned.get(sysid),
+                f"frames for sysid {sysid} from {format_addr(addr)} signed with another key, rejected",
+            )
+        return None
+
+    def _conflict(self, sysid: int, addr: Addr, pinned: Addr) -> None:
+        self._reject("address_conflict")
+        c = self._conflicts.setdefault(sysid, {"frames": 0, "addrs": []})
+        c["frames"] += 1
+        if addr not in c["addrs"]:
+            c["addrs"] = [*c["addrs"], addr][-8:]
+        if (sysid, addr) not in self._conflicts_seen:
+            if len(self._conflicts_seen) >= _MAX_SEEN:
+                self._conflicts_seen.clear()
+            self._conflicts_seen.add((sysid, addr))
+            self._event(
+                "address_conflict",
+                sysid,
+                addr,
+                pinned,
+                f"sysid {sysid} claimed from {format_addr(addr)}; pinned to {format_addr(pinned)}, ignored",
+            )
 
     def _deliver(self, m: Any, addr: Addr, now: float) -> None:
         hdr = m.get_header()
@@ -625,9 +744,18 @@ class Link:
         if sysid == self.sysid and compid == self.compid:
             self.counters["own_echo"] += 1
             return
+        raw: bytes | None = None
+        verified = False
+        if self._verifier is not None:
+            raw = bytes(m.get_msgbuf())
+            ok = self._check_signing(sysid, compid, raw, addr)
+            if ok is None:
+                return
+            verified = ok
         pinned = self._pinned.get(sysid)
         if self.accept is not None:
-            raw = bytes(m.get_msgbuf())
+            if raw is None:
+                raw = bytes(m.get_msgbuf())
             info = FrameInfo(
                 sysid=sysid,
                 compid=compid,
@@ -639,6 +767,7 @@ class Link:
                 mavlink_version=1 if raw[:1] == bytes([mavlink.PROTOCOL_MARKER_V1]) else 2,
                 signed=bool(hdr.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED),
                 pinned_addr=pinned,
+                verified=verified,
             )
             verdict = self.accept(info)
             if isinstance(verdict, str) or not verdict:
@@ -650,7 +779,20 @@ class Link:
             self._event("pinned", sysid, addr, None, f"sysid {sysid} pinned to {format_addr(addr)}")
         elif pinned != addr:
             last = self._last_seen.get(sysid, 0.0)
-            if self.repin_after_s is not None and now - last >= self.repin_after_s:
+            if verified:
+                proven = self._verified_at.get(sysid)
+                if proven is None or now - proven >= SIGNED_REPIN_HOLD_S:
+                    self._pinned[sysid] = addr
+                    self._repins_signed[sysid] = self._repins_signed.get(sysid, 0) + 1
+                    self._event(
+                        "repinned",
+                        sysid,
+                        addr,
+                        pinned,
+                        f"sysid {sysid} repinned (signed) to {format_addr(addr)} from {format_addr(pinned)}",
+                    )
+                # else: a second proven path while the pinned one is live: deliver, keep the pin (no flapping)
+            elif self.repin_after_s is not None and now - last >= self.repin_after_s:
                 self._pinned[sysid] = addr
                 self._event(
                     "repinned",
@@ -660,20 +802,14 @@ class Link:
                     f"sysid {sysid} moved to {format_addr(addr)} after {now - last:.1f} s silence",
                 )
             else:
-                self._reject("address_conflict")
-                if (sysid, addr) not in self._conflicts_seen:
-                    self._conflicts_seen.add((sysid, addr))
-                    self._event(
-                        "address_conflict",
-                        sysid,
-                        addr,
-                        pinned,
-                        f"sysid {sysid} claimed from {format_addr(addr)}; pinned to {format_addr(pinned)}, ignored",
-                    )
+                self._conflict(sysid, addr, pinned)
                 return
-        self._last_seen[sysid] = now
+        if self._pinned.get(sysid) == addr:
+            self._last_seen[sysid] = now
+            if verified:
+                self._verified_at[sysid] = now
         self.counters["received"] += 1
-        self._pending.append(Received(sysid, compid, m, addr, now))
+        self._pending.append(Received(sysid, compid, m, addr, now, verified))
 
     def poll(self, max_msgs: int = 1000) -> list[Received]:
         """Read whatever is pending (never blocks) and return up to max_msgs accepted frames."""
@@ -694,6 +830,8 @@ class Link:
 
     def _pack(self, msg: Any) -> bytes:
         buf = msg.pack(self.mav)
+        if self._signer is not None:
+            buf = self._signer.sign(buf)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.mav.total_packets_sent += 1
         self.mav.total_bytes_sent += len(buf)
@@ -727,10 +865,19 @@ class Link:
     def destinations(self) -> list[Addr]:
         """Distinct addresses that get broadcast traffic: every pinned address plus the transport default."""
         out: list[Addr] = []
-        for a in [*self._pinned.values(), *self.transport.default_destinations()]:
+        for a in [*self._pinned.values(), *self.transport.default_destinations(), *self._live_sync_peers()]:
             if a not in out:
                 out.append(a)
         return out
+
+    def _live_sync_peers(self) -> list[Addr]:
+        """Addresses whose validly signed frames were too far behind our clock: heartbeats let them catch up."""
+        if not self._sync_peers:
+            return []
+        t = self.clock()
+        for a in [a for a, until in self._sync_peers.items() if until < t]:
+            del self._sync_peers[a]
+        return list(self._sync_peers)
 
     def broadcast(self, msg: Any) -> int:
         """Send one frame (packed once) to every destination; returns the number written."""
@@ -791,6 +938,7 @@ class Link:
         """Unpin sysid; its next frame pins again."""
         old = self._pinned.pop(sysid, None)
         self._last_seen.pop(sysid, None)
+        self._verified_at.pop(sysid, None)
         if old is not None:
             self._event("unpinned", sysid, None, old, "forgotten")
 
@@ -805,7 +953,30 @@ class Link:
         out = dict(self.counters)
         out["rejected"] = dict(self.counters["rejected"])
         out["peers"] = {str(s): format_addr(a) for s, a in sorted(self._pinned.items())}
+        out["conflicts"] = self.pin_stats()["conflicts"]
+        if self.signing is not None and self._verifier is not None and self._signer is not None:
+            out["signing"] = {
+                "require": self.signing.require,
+                "link_id": self.signing.link_id,
+                "key_id": self.signing.key_id,
+                "signed_out": self._signer.signed,
+                **self._verifier.stats(),
+            }
         return out
+
+    def pin_stats(self) -> dict[str, Any]:
+        """JSON-ready pinning state: pinned addresses, address conflicts per sysid, signed re-pins; `alarm` if any
+        sysid was claimed from a second address."""
+        conflicts = {
+            str(s): {"frames": c["frames"], "addrs": [format_addr(a) for a in c["addrs"]]}
+            for s, c in sorted(self._conflicts.items())
+        }
+        return {
+            "pinned": {str(s): format_addr(a) for s, a in sorted(self._pinned.items())},
+            "conflicts": conflicts,
+            "repinned_signed": {str(s): n for s, n in sorted(self._repins_signed.items())},
+            "alarm": bool(conflicts),
+        }
 
     def close(self) -> None:
         """Close the transport."""
