@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import socket
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -211,6 +212,10 @@ class Gcs:
         """Close the socket."""
         self.sock.close()
 
+    def background(self) -> Background:
+        """Keep receiving on a thread (a context manager) so the socket buffer never overflows."""
+        return Background(self)
+
     def pump(self, seconds: float) -> None:
         """Receive for `seconds`."""
         end = time.monotonic() + seconds
@@ -347,3 +352,24 @@ class Gcs:
             and (sysid is None or m.get_srcSystem() == sysid)
             and (comp is None or m.get_srcComponent() == comp)
         ]
+
+
+class Background:
+    """Pumps a Gcs on a thread while the test does something else (e.g. runs MAVSDK)."""
+
+    def __init__(self, gcs: Gcs) -> None:
+        self.gcs = gcs
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.gcs.pump(0.05)
+
+    def __enter__(self) -> Gcs:
+        self._thread.start()
+        return self.gcs
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(2)
