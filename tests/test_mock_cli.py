@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
+from test_mock_support import Gcs
 
 from sitl_mock.cli import main
-from test_mock_support import Gcs
 
 pytestmark = pytest.mark.integration
 
@@ -25,9 +25,27 @@ def exe() -> list[str]:
 def test_duration_two_outs_and_clean_exit() -> None:
     a, b = Gcs(), Gcs()
     try:
-        proc = subprocess.Popen([*exe(), "--vehicles", "2", "--out", a.url, "--out", b.url, "--speed", "10",
-                                 "--duration", "1.5", "--status", "0.5", "--scenario", "builtin:case3"],
-                                stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                *exe(),
+                "--vehicles",
+                "2",
+                "--out",
+                a.url,
+                "--out",
+                b.url,
+                "--speed",
+                "10",
+                "--duration",
+                "1.5",
+                "--status",
+                "0.5",
+                "--scenario",
+                "builtin:case3",
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         a.discover([1, 2], timeout=10)
         b.discover([1, 2], timeout=10)
         batt = a.expect("BATTERY_STATUS", 1)

@@ -12,7 +12,6 @@ import math
 import time
 
 import pytest
-
 from test_mock_support import Gcs, free_port, offset
 
 mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
@@ -40,8 +39,21 @@ def raw_mission(home: tuple[float, float, float]) -> list[MissionItem]:
 
 
 def fields(it: MissionItem) -> tuple:
-    return (it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2, it.param3, it.param4,
-            it.x, it.y, it.z, it.mission_type)
+    return (
+        it.seq,
+        it.frame,
+        it.command,
+        it.current,
+        it.autocontinue,
+        it.param1,
+        it.param2,
+        it.param3,
+        it.param4,
+        it.x,
+        it.y,
+        it.z,
+        it.mission_type,
+    )
 
 
 async def ground_station(port: int, fleet: Fleet) -> dict:

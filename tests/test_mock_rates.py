@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
+from test_mock_support import Gcs
 
 from sitl_mock import Fleet
-from test_mock_support import Gcs
 
 pytestmark = pytest.mark.integration
 
@@ -32,13 +32,19 @@ def test_stream_rates(speed: float, window: float) -> None:
         log = gcs.log[mark:]
         for sysid in (1, 2):
             for mtype, comp, hz in STREAMS:
-                times = [t for t, m in log if m.get_type() == mtype and m.get_srcSystem() == sysid
-                         and m.get_srcComponent() == comp]
+                times = [
+                    t
+                    for t, m in log
+                    if m.get_type() == mtype and m.get_srcSystem() == sysid and m.get_srcComponent() == comp
+                ]
                 assert len(times) >= 4, (mtype, comp, len(times))
                 rate = (len(times) - 1) / (times[-1] - times[0])
                 assert rate == pytest.approx(hz * speed, rel=0.10), (sysid, mtype, comp, rate)
-            gpi = [(t, m.time_boot_ms) for t, m in log if m.get_type() == "GLOBAL_POSITION_INT"
-                   and m.get_srcSystem() == sysid]
+            gpi = [
+                (t, m.time_boot_ms)
+                for t, m in log
+                if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == sysid
+            ]
             sim_per_wall = (gpi[-1][1] - gpi[0][1]) / 1000.0 / (gpi[-1][0] - gpi[0][0])
             assert sim_per_wall == pytest.approx(speed, rel=0.10)
     finally:

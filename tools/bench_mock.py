@@ -21,9 +21,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sitl_mock import Fleet  # noqa: E402
-from sitl_mock.mav import CopterMode, mavlink  # noqa: E402
-from sitl_mock.mission import MissionItem  # noqa: E402
+from sitl_mock import Fleet
+from sitl_mock.mav import CopterMode, mavlink
+from sitl_mock.mission import MissionItem
 
 TARGET_PCT = 50.0
 NAMES = {
@@ -129,12 +129,18 @@ def main(argv: list[str] | None = None) -> int:
     engine_pct = 100.0 * stats["engine_cpu_s"] / wall
     span = got["span"] or wall
     flying = sum(1 for v in fleet.vehicles if v.airborne)
-    print(f"sitl_mock benchmark: {args.vehicles} vehicles, speed {args.speed:g}, {wall:.1f} s wall, "
-          f"{flying} airborne at the end, engine errors {stats['engine_errors']}")
-    print(f"  CPU: process {proc_pct:.1f} % of one core (user+sys), engine thread {engine_pct:.1f} %"
-          f"  -> target < {TARGET_PCT:g} %: {'PASS' if proc_pct < TARGET_PCT else 'FAIL'}")
-    print(f"  sent: {stats['tx_packets'] / wall:.0f} msg/s, {stats['tx_bytes'] / wall / 1024:.1f} KiB/s; "
-          f"received by the station: {got['packets'] / span:.0f} msg/s from {got['sysids']} sysids")
+    print(
+        f"sitl_mock benchmark: {args.vehicles} vehicles, speed {args.speed:g}, {wall:.1f} s wall, "
+        f"{flying} airborne at the end, engine errors {stats['engine_errors']}"
+    )
+    print(
+        f"  CPU: process {proc_pct:.1f} % of one core (user+sys), engine thread {engine_pct:.1f} %"
+        f"  -> target < {TARGET_PCT:g} %: {'PASS' if proc_pct < TARGET_PCT else 'FAIL'}"
+    )
+    print(
+        f"  sent: {stats['tx_packets'] / wall:.0f} msg/s, {stats['tx_bytes'] / wall / 1024:.1f} KiB/s; "
+        f"received by the station: {got['packets'] / span:.0f} msg/s from {got['sysids']} sysids"
+    )
     per_vehicle = max(1, args.vehicles)
     for mid, count in sorted(got["ids"].items(), key=lambda kv: -kv[1]):
         name = NAMES.get(mid, f"id {mid}")
