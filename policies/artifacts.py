@@ -66,7 +66,9 @@ def _check_size(name: str, solver: FactoredSolver) -> None:
     reduced = int(np.prod(solver.rshape)) * len(solver.plans)
     if reduced > MAX_SOLVE_ELEMENTS:
         raise ModelError(
-            "model", name, f"level too large to solve: {reduced:,} value entries x actions (limit {MAX_SOLVE_ELEMENTS:,})"
+            "model",
+            name,
+            f"level too large to solve: {reduced:,} value entries x actions (limit {MAX_SOLVE_ELEMENTS:,})",
         )
 
 
@@ -249,7 +251,9 @@ def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: b
     except (json.JSONDecodeError, ModelError) as exc:
         raise ArtifactError(f"{d / MODEL_FILE}: invalid model ({exc})") from None
     if model.hash != manifest.get("model_hash"):
-        raise ArtifactError(f"{d / MODEL_FILE}: model hash {model.hash[:12]} != manifest {str(manifest.get('model_hash'))[:12]}")
+        raise ArtifactError(
+            f"{d / MODEL_FILE}: model hash {model.hash[:12]} != manifest {str(manifest.get('model_hash'))[:12]}"
+        )
     if expect_hash is not None and model.hash != expect_hash:
         raise ArtifactError(
             f"{d}: artifact is for model {model.name} ({model.hash[:12]}), expected model hash {expect_hash[:12]}"
@@ -291,7 +295,9 @@ class Policies:
         self.uav_policy: np.ndarray = arrays["uav_policy.npy"]
         self.central_value: np.ndarray = arrays["central_values.npy"]
         self.central_policy: np.ndarray = arrays["central_policy.npy"]
-        self.actions: tuple[tuple[int, ...], ...] = tuple(tuple(int(x) for x in row) for row in arrays["central_actions.npy"])
+        self.actions: tuple[tuple[int, ...], ...] = tuple(
+            tuple(int(x) for x in row) for row in arrays["central_actions.npy"]
+        )
         self.decision_names = uav_decisions(model)
         self.preference_names = preference_names(model)
 
@@ -302,9 +308,12 @@ class Policies:
         s = uav_state_index(self.model, fault, range_flags, goals, location, commitment)
         return np.array(self.bids[s], dtype=np.float64)
 
-    def preference(self, values: Sequence[float] | np.ndarray, commitment: int) -> int:
+    def preference(
+        self, values: Sequence[float] | np.ndarray, commitment: int, goals: Sequence[int] | None = None
+    ) -> int:
         """Top preference 0..k+2 (goal1..goalk, serv, charge, none) from bids: the best decision, ties to
-        `continue`; `continue` means goal c when committed to c > 0, else none."""
+        `continue`; `continue` means goal c when committed to c > 0, else none. With `goals`, a preferred
+        goal whose priority is 0 (achieved, e.g. a stale commitment) reads as none (Table 4)."""
         k = self.model.k
         v = np.asarray(values, dtype=np.float64)
         if v.shape != (k + 3,) or not np.all(np.isfinite(v)):
@@ -315,7 +324,9 @@ class Policies:
         tol = TIE_RTOL * (1.0 + abs(best))
         choice = next(d for d in uav_tie_order(k) if v[d] >= best - tol)
         if choice == k + 2:
-            return int(commitment) - 1 if commitment > 0 else k + 2
+            choice = int(commitment) - 1 if commitment > 0 else k + 2
+        if goals is not None and choice < k and goals[choice] == 0:
+            return k + 2
         return int(choice)
 
     def central_assignment(
@@ -378,7 +389,7 @@ class Policies:
                 vals = self.uav_values(u["fault"], u["range"], goals, u["location"], u["commitment"])
             except StateError as exc:
                 raise StateError(f"{where}.{exc}") from None
-            pref = self.preference(vals, int(u["commitment"]))
+            pref = self.preference(vals, int(u["commitment"]), goals)
             names = self.decision_names
             out_uavs.append(
                 {

@@ -107,10 +107,11 @@ def h_uav(model: Model, d: int, phi: int, p: int, mu: int) -> float:
     c = model.central
     k = model.k
     h1 = c.h1[phi] if mu else 0.0
-    if p < k:  # a goal is preferred
-        h2 = c.h2[0] if mu == p + 1 else (c.h2[1] if mu else c.h2[2])
+    if p < k:  # a goal is preferred: as preferred / another goal (argmax2) / otherwise
+        level = 0 if mu == p + 1 else (1 if mu else 2)
     else:  # serv, charge or none preferred: idling is as preferred
-        h2 = c.h2[0] if mu == 0 else c.h2[2]
+        level = 0 if mu == 0 else 2
+    h2 = c.h2[level]
     h3 = c.h3 * (1 - d) if mu else 0.0
     return h1 + h2 + h3
 
@@ -141,7 +142,11 @@ def build_central(model: Model) -> CentralModel:
         uav_next.append(t)
     # achievement probability of an open goal assigned to the UAV (eq. 24)
     ach = np.zeros(nu)
-    scale = {k: model.central.achieve_scale[0], k + 1: model.central.achieve_scale[1], k + 2: model.central.achieve_scale[2]}
+    scale = {
+        k: model.central.achieve_scale[0],
+        k + 1: model.central.achieve_scale[1],
+        k + 2: model.central.achieve_scale[2],
+    }
     for u in range(nu):
         d, phi, p = cm.unpack_u(u)
         ach[u] = model.goals.achieve[phi] * d * scale.get(p, 1.0)

@@ -75,7 +75,9 @@ class GoalParams:
     """Goal achievement and the exogenous priority chain (eq. 17, eq. 24)."""
 
     achieve: tuple[float, float, float]  # Pr(goal achieved | pursued, in range) by class healthy/partial/severe
-    priority_chain: tuple[tuple[float, ...], ...]  # 3x3 Pr(g' | g) when the goal is not achieved (0 none, 1 low, 2 high)
+    priority_chain: tuple[
+        tuple[float, ...], ...
+    ]  # 3x3 Pr(g' | g) when the goal is not achieved (0 none, 1 low, 2 high)
 
 
 @dataclass(frozen=True)
@@ -270,7 +272,9 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
         tuple(_num(f"uav.search_cost[{j}][{i}]", x, lo=0) for i, x in enumerate(_list(f"uav.search_cost[{j}]", r, q)))
         for j, r in enumerate(rows)
     )
-    base_cost = tuple(_num(f"uav.base_cost[{i}]", x, lo=0) for i, x in enumerate(_list("uav.base_cost", u["base_cost"], q)))
+    base_cost = tuple(
+        _num(f"uav.base_cost[{i}]", x, lo=0) for i, x in enumerate(_list("uav.base_cost", u["base_cost"], q))
+    )
     idle_cost = _num("uav.idle_cost", u["idle_cost"], lo=0)
     fault_cost = tuple(
         _num(f"uav.fault_cost[{i}]", x, lo=0) for i, x in enumerate(_list("uav.fault_cost", u["fault_cost"], 3))
@@ -284,7 +288,10 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
     chain_rows = _list("goals.priority_chain", g["priority_chain"], 3)
     chain = []
     for i, row in enumerate(chain_rows):
-        vals = tuple(_prob(f"goals.priority_chain[{i}][{j}]", x) for j, x in enumerate(_list(f"goals.priority_chain[{i}]", row, 3)))
+        vals = tuple(
+            _prob(f"goals.priority_chain[{i}][{j}]", x)
+            for j, x in enumerate(_list(f"goals.priority_chain[{i}]", row, 3))
+        )
         if abs(sum(vals) - 1.0) > 1e-9:
             raise ModelError(f"goals.priority_chain[{i}]", list(row), "row must sum to 1")
         chain.append(vals)
@@ -303,7 +310,8 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
     if return_prob == 0.0:
         raise ModelError("central.return_prob", c["return_prob"], "must be > 0 (an unavailable UAV must come back)")
     scale = tuple(
-        _prob(f"central.achieve_scale[{i}]", x) for i, x in enumerate(_list("central.achieve_scale", c["achieve_scale"], 3))
+        _prob(f"central.achieve_scale[{i}]", x)
+        for i, x in enumerate(_list("central.achieve_scale", c["achieve_scale"], 3))
     )
     return Model(
         name=name,

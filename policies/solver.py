@@ -176,7 +176,9 @@ class FactoredSolver:
             self.split = split
             self.plans = self._plan_all(split)
         # maximise over the actions with the smallest Q tensors first, broadcasting as late as possible
-        qsize = [int(np.prod(np.broadcast_shapes(p.bshape, c.shape))) for p, c in zip(self.plans, self.cost, strict=True)]
+        qsize = [
+            int(np.prod(np.broadcast_shapes(p.bshape, c.shape))) for p, c in zip(self.plans, self.cost, strict=True)
+        ]
         self._max_order = sorted(range(len(self.plans)), key=lambda a: qsize[a])
 
     # ---------------------------------------------------------------- relevance (exact reduction)
@@ -375,10 +377,8 @@ class FactoredSolver:
         coords = self._coords(out_layout)
         lin: np.ndarray = np.zeros((1,) * len(out_layout), dtype=np.intp)
         for key in layout:
-            if key == ("n", var):
-                lin = lin + strides[key] * value.astype(np.intp)
-            else:
-                lin = lin + strides[key] * coords[key]
+            coord = value.astype(np.intp) if key == ("n", var) else coords[key]
+            lin = lin + strides[key] * coord
         shape = tuple(self.sizes[k[1]] for k in out_layout)
         return np.ascontiguousarray(np.broadcast_to(lin, shape))
 
@@ -460,7 +460,7 @@ class FactoredSolver:
                 return new_layout
         # batched matmul over the shared axes: W -> (shared, x, rest), T -> (shared, new, x)
         rest = [k for k in layout if k not in pkeys and k != ("n", v)]
-        order_in = shared + [("n", v)] + rest
+        order_in = [*shared, ("n", v), *rest]
         perm = tuple(layout.index(k) for k in order_in)
         s_sizes = tuple(sz[k[1]] for k in shared)
         n_rest = int(np.prod([sz[k[1]] for k in rest], dtype=np.int64))
@@ -507,10 +507,7 @@ class FactoredSolver:
             w = w.reshape(plan.bshape)
             if term.weight is not None:
                 w = w * term.weight
-            if total is None:
-                total = w
-            else:
-                total = total + w
+            total = w if total is None else total + w
         assert total is not None
         return total
 
@@ -541,7 +538,7 @@ class FactoredSolver:
         """Iteration cap from ||V_{t+1} - V_t|| <= gamma^t max|J| (a safety net, never reached normally)."""
         jmax = max(float(np.max(np.abs(c + self.cost_common))) for c in self.cost) + 1.0
         g = self.mdp.gamma
-        return int(math.ceil(math.log(self.mdp.threshold / jmax) / math.log(g))) + 50
+        return math.ceil(math.log(self.mdp.threshold / jmax) / math.log(g)) + 50
 
     def solve(
         self,

@@ -79,7 +79,7 @@ class UavModel:
     """Level-1 MDP with its pieces as documented attributes.
 
     space: the state space (fields f, r1.., g1.., l, c).  decisions: eq. 14 names.
-    fault_matrix[f, f']: Pr(f'|f) (digits), every decision but serv; serv sets f' = 1 (digit 0).
+    fault_matrix[f, f']: Pr(f'|f) (digits), every decision but serv; serv gives f' ~ fault_matrix[0] (repaired).
     achieve[f]: Pr(goal achieved | pursued open goal in range, fault digit f).
     chain[g, g']: exogenous priority chain.  goal_region[j], base: 0-based region digits.
     common_cost: J terms that do not depend on the decision, broadcast over (f, r, g, l, c).
@@ -101,25 +101,25 @@ class UavModel:
 
     # solver variable positions
     @property
-    def F(self) -> int:
+    def var_f(self) -> int:
         """Variable index of f."""
         return 0
 
-    def R(self, j: int) -> int:
+    def var_r(self, j: int) -> int:
         """Variable index of r_{j+1}."""
         return 1 + j
 
-    def G(self, j: int) -> int:
+    def var_g(self, j: int) -> int:
         """Variable index of g_{j+1}."""
         return 1 + self.model.k + j
 
     @property
-    def L(self) -> int:
+    def var_l(self) -> int:
         """Variable index of l."""
         return 1 + 2 * self.model.k
 
     @property
-    def C(self) -> int:
+    def var_c(self) -> int:
         """Variable index of c."""
         return 2 + 2 * self.model.k
 
@@ -155,9 +155,9 @@ def build_uav(model: Model) -> UavModel:
     factors: list[tuple[Factor, ...]] = []
     for d in range(len(decisions)):
         facs: list[Factor] = []
-        # fault factor (eq. 17): serv repairs (f' = 1), otherwise the fault chain
+        # fault factor (eq. 17): serv repairs (f = 1) and the epoch then runs as for a healthy UAV
         if d == SERV:
-            facs.append(Factor(F, np.array(0), name="f: repaired"))
+            facs.append(Factor(F, np.ascontiguousarray(FM[0]), name="f: repaired"))
         else:
             facs.append(Factor(F, FM, (F,), name="f: fault chain"))
         # range flags: persistent, charge sets them all (docs/model.md)
@@ -243,7 +243,9 @@ def build_uav(model: Model) -> UavModel:
     return UavModel(model, space, decisions, FM, fclass, achieve, chain, region, base, common, tuple(hbar), mdp)
 
 
-def uav_cost(model: Model, fault: int, range_flags: list[int], goals: list[int], location: int, commitment: int, decision: int) -> float:
+def uav_cost(
+    model: Model, fault: int, range_flags: list[int], goals: list[int], location: int, commitment: int, decision: int
+) -> float:
     """eq. 15 evaluated directly for one state and decision (a reference for tests and tools)."""
     k = model.k
     u = model.uav

@@ -3,17 +3,83 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
 
+from gcs_assign.cli import CommandError
 from gcs_assign.commands import not_built
+from gcs_assign.commands.solve import add_model_args, model_from_args
+from policies.artifacts import ArtifactError, load_policies
+from policies.config import ModelError
+from policies.export import LEVELS, ExportError, export_npz
 
 DESCRIPTION = "Inspect policy artifacts: `export` the explicit matrices, `query` one situation, `trends`."
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare this subcommand's arguments."""
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    sub = parser.add_subparsers(dest="policy_command", metavar="ACTION")
+    ex = sub.add_parser(
+        "export",
+        help="write one level's explicit matrices (small models) to .npz",
+        description="Write gamma, cost (S x A, to minimise) and P{a}_data/P{a}_indices/P{a}_indptr (CSR, S rows "
+        "per action) of one level; with --policies also that artifact's values and policy.",
+    )
+    add_model_args(ex)
+    ex.add_argument("--level", choices=LEVELS, required=True)
+    ex.add_argument("--out", type=Path, required=True, metavar="FILE.npz")
+    ex.add_argument("--policies", type=Path, metavar="DIR", help="add values and policy of this solved artifact")
+    q = sub.add_parser(
+        "query",
+        help="answer one situation (JSON on stdin) with bids, preferences and the assignment",
+        description='Reads {"goals": [...], "assignment": [...], "uavs": [{"fault", "range", "location", '
+        '"commitment", "available"}, ...]} on stdin and prints the bids, preferences and assignment.',
+    )
+    q.add_argument("--policies", type=Path, required=True, metavar="DIR")
+    t = sub.add_parser("trends", help="derive the policy trends of Tables 4 and 5 (not built yet)")
+    t.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+
+
+def _export(args: argparse.Namespace) -> int:
+    model = model_from_args(args)
+    try:
+        info = export_npz(model, args.level, args.out, args.policies)
+    except (ExportError, ArtifactError, ModelError) as exc:
+        raise CommandError(str(exc)) from None
+    except OSError as exc:
+        raise CommandError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
+    size = f"{info['states']:,} states x {info['actions']} actions, {info['nonzeros']:,} nonzeros"
+    print(f"{info['out']}: level {args.level}, {size}")
+    return 0
+
+
+def _query(args: argparse.Namespace) -> int:
+    try:
+        pol = load_policies(args.policies)
+    except ArtifactError as exc:
+        raise CommandError(str(exc)) from None
+    text = sys.stdin.read()
+    try:
+        situation = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CommandError(f"stdin: not valid JSON ({exc})") from None
+    try:
+        answer = pol.query(situation)
+    except (ValueError, ModelError) as exc:
+        raise CommandError(str(exc)) from None
+    print(json.dumps(answer))
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    """Not built yet: exits 2 with a one-line message."""
-    return not_built("policy", 3)
+    """Dispatch to export / query / trends."""
+    action = getattr(args, "policy_command", None)
+    if action == "export":
+        return _export(args)
+    if action == "query":
+        return _query(args)
+    if action == "trends":
+        return not_built("policy trends", 7)
+    print("gcs-assign policy: choose an action: export, query or trends (see --help)", file=sys.stderr)
+    return 2

@@ -3,17 +3,71 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
 
-from gcs_assign.commands import not_built
+from gcs_assign.cli import CommandError
+from policies.artifacts import ArtifactError, solve_to_dir
+from policies.config import PRESETS, Model, ModelError, load_model, preset
 
 DESCRIPTION = "Solve both MDP levels of a model offline and write the bids, central policy and manifest."
+PROGRESS_EVERY = 25
+
+
+def add_model_args(parser: argparse.ArgumentParser) -> None:
+    """--preset NAME | --model FILE (exactly one)."""
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--preset", choices=PRESETS, help="a built-in model (paper = Table 2, tiny = cross-check size)")
+    group.add_argument("--model", type=Path, metavar="FILE", help="a model TOML file (see docs/model.md)")
+
+
+def model_from_args(args: argparse.Namespace) -> Model:
+    """The model named by --preset or --model; a bad file or field is a CommandError."""
+    try:
+        return preset(args.preset) if args.preset else load_model(args.model)
+    except ModelError as exc:
+        raise CommandError(str(exc)) from None
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare this subcommand's arguments."""
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    add_model_args(parser)
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="artifact directory to write")
+    parser.add_argument("--json", action="store_true", help="print the solver figures as JSON on stdout")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Not built yet: exits 2 with a one-line message."""
-    return not_built("solve", 3)
+    """Solve, write the artifact, report."""
+    model = model_from_args(args)
+    thr = model.threshold
+
+    def progress(level: str, iteration: int, residual: float) -> None:
+        if not args.quiet and (iteration % PROGRESS_EVERY == 0 or residual < thr or iteration == 1):
+            print(f"solve {level}: iteration {iteration} residual {residual:.3e}", file=sys.stderr, flush=True)
+
+    try:
+        manifest = solve_to_dir(model, args.out, progress)
+    except (ArtifactError, ModelError) as exc:
+        raise CommandError(str(exc)) from None
+    lv = manifest["levels"]
+    keys = ("states", "actions", "iterations", "residual", "seconds")
+    summary = {
+        "model_hash": manifest["model_hash"],
+        "levels": {
+            "uav": {k: lv["uav"][k] for k in keys},
+            "central": {k: lv["central"][k] for k in ("states", "actions", "x", "iterations", "residual", "seconds")},
+        },
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"model {model.name} ({model.hash[:12]}) -> {args.out}")
+        for name in ("uav", "central"):
+            d = lv[name]
+            print(
+                f"  {name:8s} {d['states']:>9,} states x {d['actions']:>2} actions: "
+                f"{d['iterations']} iterations, residual {d['residual']:.2e}, {d['seconds']:.2f} s"
+            )
+    return 0
