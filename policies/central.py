@@ -107,10 +107,9 @@ def h_uav(model: Model, d: int, phi: int, p: int, mu: int) -> float:
     c = model.central
     k = model.k
     h1 = c.h1[phi] if mu else 0.0
-    if p < k:  # a goal is preferred: as preferred / another goal (argmax2) / otherwise
-        level = 0 if mu == p + 1 else (1 if mu else 2)
-    else:  # serv, charge or none preferred: idling is as preferred
-        level = 0 if mu == 0 else 2
+    # a goal preferred: as preferred (0) / another goal, the argmax2 reading (1) / idle (2);
+    # serv, charge or none preferred: idling is as preferred (0), any goal is "otherwise" (2)
+    level = (0 if mu == p + 1 else 1 if mu else 2) if p < k else (0 if mu == 0 else 2)
     h2 = c.h2[level]
     h3 = c.h3 * (1 - d) if mu else 0.0
     return h1 + h2 + h3
