@@ -52,6 +52,33 @@ class CommandMixin:
         elif mtype == "SET_POSITION_TARGET_GLOBAL_INT":
             alt = msg.alt if msg.coordinate_frame in RELATIVE_FRAMES else msg.alt - self.home_alt_amsl
             self.guided_goto(msg.lat_int / 1e7, msg.lon_int / 1e7, alt)
+        elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self._on_param(msg, dest)
+
+    def _on_param(self: Vehicle, msg: Any, dest: Hashable) -> None:
+        """A read-only parameter set named like ArduPilot's (PARAM_SET answers the unchanged value)."""
+        params = self.parameters()
+        names = [n for n, _ in params]
+        mtype = msg.get_type()
+        if mtype == "PARAM_REQUEST_LIST":
+            wanted = range(len(params))
+        else:
+            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+            pid = pid.rstrip("\0")
+            if mtype == "PARAM_REQUEST_READ" and msg.param_index >= 0:
+                wanted = range(msg.param_index, msg.param_index + 1) if msg.param_index < len(params) else range(0)
+            elif pid in names:
+                wanted = range(names.index(pid), names.index(pid) + 1)
+            else:
+                return  # unknown name: ArduPilot stays silent
+            if mtype == "PARAM_SET":
+                self.text(SEV.MAV_SEVERITY_WARNING, f"Param {pid} is read-only in sitl_mock")
+        for i in wanted:
+            name, value = params[i]
+            out = M.MAVLink_param_value_message(
+                name.encode("ascii"), float(value), M.MAV_PARAM_TYPE_REAL32, len(params), i
+            )
+            self._send(out, dest)
 
     def poll(self: Vehicle) -> None:
         """Wall-clock housekeeping: mission transfer re-requests and timeouts."""

@@ -43,7 +43,7 @@ class Fault:
             raise ValueError(f"camera must be one of {CAMERA_HEARTBEAT_MODES}, not {self.camera!r}")
 
 
-#: Sensors present, enabled and healthy on an undamaged vehicle (two IMUs, two compasses, no RC).
+#: Sensors present, enabled and healthy on an undamaged vehicle (two IMUs, two compasses, no RC receiver).
 BASE_SENSORS = (
     S.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -56,6 +56,7 @@ BASE_SENSORS = (
     | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
     | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | S.MAV_SYS_STATUS_SENSOR_PROPULSION
     | S.MAV_SYS_STATUS_SENSOR_3D_GYRO2
     | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL2
     | S.MAV_SYS_STATUS_SENSOR_3D_MAG2
@@ -70,10 +71,11 @@ def unhealthy_bits(fault: Fault) -> int:
     """The SYS_STATUS health bits one fault clears (present and enabled stay set)."""
     k = fault.kind
     if k is FaultKind.MOTOR_DEGRADED:
-        return S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        return S.MAV_SYS_STATUS_SENSOR_PROPULSION  # degraded motor/ESC/propeller; outputs still work
     if k is FaultKind.MOTOR_FAILED:
         return (
-            S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            S.MAV_SYS_STATUS_SENSOR_PROPULSION
+            | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
             | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
             | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION
         )

@@ -358,6 +358,27 @@ class Vehicle(TelemetryMixin, CommandMixin):
         base = self.speed_override or self.params.cruise_speed
         return max(0.1, base * self.faults.effects().speed_factor)
 
+    def parameters(self) -> list[tuple[str, float]]:
+        """The read-only parameters the vehicle reports (ArduPilot names and units)."""
+        b, f = self.battery.params, self.params
+        return [
+            ("SYSID_THISMAV", float(self.sysid)),
+            ("BATT_CAPACITY", b.capacity_mah),
+            ("BATT_LOW_MAH", b.low_soc * b.capacity_mah),
+            ("BATT_CRT_MAH", b.critical_soc * b.capacity_mah),
+            ("BATT_FS_LOW_ACT", 2.0),  # RTL
+            ("BATT_FS_CRT_ACT", 1.0),  # LAND
+            ("BATT_ARM_VOLT", 0.0),
+            ("WPNAV_SPEED", f.cruise_speed * 100.0),
+            ("WPNAV_SPEED_UP", f.climb_rate * 100.0),
+            ("WPNAV_SPEED_DN", f.descent_rate * 100.0),
+            ("LAND_SPEED", f.land_speed * 100.0),
+            ("RTL_ALT", f.rtl_alt * 100.0),
+            ("DISARM_DELAY", f.disarm_delay),
+            ("FS_EKF_ACTION", 1.0 if f.gps_lost_action == "land" else 2.0),
+            ("MIS_TOTAL", float(self.mission_server.count() - 1)),
+        ]
+
     # ------------------------------------------------------------------ output helpers
     def _send(self, msg: Any, dest: Hashable | None = None, comp: int = COMP_AP) -> None:
         self.emit(comp, msg, dest)

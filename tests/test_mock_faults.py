@@ -13,6 +13,7 @@ GYRO, GYRO2 = M.MAV_SYS_STATUS_SENSOR_3D_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO2
 ACC, ACC2 = M.MAV_SYS_STATUS_SENSOR_3D_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL2
 MAG, MAG2 = M.MAV_SYS_STATUS_SENSOR_3D_MAG, M.MAV_SYS_STATUS_SENSOR_3D_MAG2
 GPS, XY = M.MAV_SYS_STATUS_SENSOR_GPS, M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+PROP = M.MAV_SYS_STATUS_SENSOR_PROPULSION
 MOT, ATT, YAW = (
     M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,
     M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION,
@@ -27,8 +28,8 @@ PREARM, BATT = M.MAV_SYS_STATUS_PREARM_CHECK, M.MAV_SYS_STATUS_SENSOR_BATTERY
 
 # The mapping as documented in docs/mavlink.md: fault -> health bits cleared.
 EXPECTED = [
-    (Fault(FaultKind.MOTOR_DEGRADED), MOT),
-    (Fault(FaultKind.MOTOR_FAILED), MOT | ATT | YAW),
+    (Fault(FaultKind.MOTOR_DEGRADED), PROP),
+    (Fault(FaultKind.MOTOR_FAILED), PROP | MOT | ATT | YAW),
     (Fault(FaultKind.GPS_LOST), GPS | XY),
     (Fault(FaultKind.COMPASS_FAILED, redundant=True), MAG),
     (Fault(FaultKind.COMPASS_FAILED), MAG | MAG2 | YAW),
@@ -43,7 +44,7 @@ EXPECTED = [
 def test_healthy_vehicle_bits() -> None:
     present, enabled, health = FaultSet().sensor_bits(armed=False, battery_failsafe=False, prearm_ok=True)
     assert present == enabled == health == BASE_SENSORS
-    for bit in (GYRO, GYRO2, ACC, ACC2, MAG, MAG2, GPS, MOT, AHRS, BATT, PREARM):
+    for bit in (GYRO, GYRO2, ACC, ACC2, MAG, MAG2, GPS, MOT, PROP, AHRS, BATT, PREARM):
         assert present & bit
     assert not present & M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER  # SITL-like: no RC
 

@@ -561,3 +561,18 @@ def test_telemetry_fields() -> None:
     gp = h.v.msg_global_position_int()
     assert gp.relative_alt == 10000 and gp.alt == 594000
     assert not math.isnan(h.v.msg_battery_status().time_remaining)
+
+
+def test_read_only_parameters() -> None:
+    h = Harness(battery=BatteryParams(capacity_mah=6000))
+    values = h.send(M.MAVLink_param_request_list_message(1, 1))
+    assert values and all(v.get_type() == "PARAM_VALUE" and v.param_count == len(values) for v in values)
+    by_name = {v.param_id: v.param_value for v in values}
+    assert by_name["BATT_CAPACITY"] == 6000 and by_name["SYSID_THISMAV"] == 1 and by_name["WPNAV_SPEED"] == 1000
+    (one,) = h.send(M.MAVLink_param_request_read_message(1, 1, b"RTL_ALT", -1))
+    assert one.param_value == 3000
+    (idx,) = h.send(M.MAVLink_param_request_read_message(1, 1, b"", 0))
+    assert idx.param_id == "SYSID_THISMAV"
+    replies = h.send(M.MAVLink_param_set_message(1, 1, b"BATT_CAPACITY", 1.0, M.MAV_PARAM_TYPE_REAL32))
+    assert [r.param_value for r in replies if r.get_type() == "PARAM_VALUE"] == [6000]
+    assert h.send(M.MAVLink_param_request_read_message(1, 1, b"NOPE", -1)) == []
