@@ -544,6 +544,7 @@ class Link:
         clock: Callable[[], float] = time.time,
         signing: SigningConfig | None = None,
         signing_clock: Callable[[], float] = time.time,
+        max_poll_s: float | None = 0.2,
     ) -> None:
         if not (1 <= sysid <= 255 and 0 <= compid <= 255):
             raise LinkError(f"bad own identity sysid={sysid} compid={compid}")
@@ -563,6 +564,7 @@ class Link:
         self.heartbeat_interval_s = heartbeat_interval_s
         self.repin_after_s = repin_after_s
         self.clock = clock
+        self.max_poll_s = max_poll_s
         self.counters: dict[str, Any] = {
             "received": 0,
             "rejected": dict.fromkeys(REJECT_KEYS, 0),
@@ -573,6 +575,7 @@ class Link:
             "bytes_in": 0,
             "bytes_out": 0,
             "heartbeats_sent": 0,
+            "poll_budget_hits": 0,
         }
         self.events: collections.deque[LinkEvent] = collections.deque(maxlen=max_events)
         self._unread_events: collections.deque[LinkEvent] = collections.deque(maxlen=max_events)
@@ -812,9 +815,16 @@ class Link:
         self._pending.append(Received(sysid, compid, m, addr, now, verified))
 
     def poll(self, max_msgs: int = 1000) -> list[Received]:
-        """Read whatever is pending (never blocks) and return up to max_msgs accepted frames."""
+        """Read whatever is pending (never blocks) and return up to max_msgs accepted frames.
+
+        Reading also stops after max_poll_s of work (a flood of junk must not stall the caller's loop); unread data
+        stays in the transport and parsed frames stay queued, so nothing is lost by stopping."""
         now = self.clock()
+        deadline = None if self.max_poll_s is None else time.perf_counter() + self.max_poll_s
         while len(self._pending) < max_msgs:
+            if deadline is not None and time.perf_counter() > deadline:
+                self.counters["poll_budget_hits"] += 1
+                break
             try:
                 chunk = self.transport.recv()
             except OSError as exc:

@@ -463,3 +463,34 @@ def test_sign_verify_round_trip_and_wrong_key(seed: int, link_id: int, dt: int, 
     if other != KEY:
         v2 = Verifier(CONFIGS["require"])
         assert v2.check(sign_frame(raw, other, link_id, ts)).verdict == BAD_SIGNATURE and v2.streams == {}
+
+
+class EndlessJunk(MemoryTransport):
+    """A flood faster than the station can parse: every recv returns another 64 KB of 8-byte junk frames."""
+
+    def recv(self) -> tuple[bytes, Any] | None:
+        return bytes([0xFE, 0]) * 32000, ADDRS[2]
+
+
+def test_a_junk_flood_does_not_stall_poll() -> None:
+    link = Link(transport=EndlessJunk(), max_poll_s=0.05)
+    t0 = time.perf_counter()
+    assert link.poll() == []
+    assert time.perf_counter() - t0 < 1.0  # returns after its budget instead of reading forever
+    assert link.counters["poll_budget_hits"] == 1 and link.counters["rejected"]["malformed"] >= 8000
+
+
+def test_poll_budget_loses_nothing() -> None:
+    s = Station(None)
+    s.link.max_poll_s = 0.01
+    snd = Sender(1, 1, None)
+    for _ in range(12):
+        s.feed(bytes([0xFE, 0]) * 32000, ADDRS[2])
+    s.feed(snd.pack(s.link.heartbeat_msg()), ADDRS[0])
+    polls = 0
+    while s.tr.inbox or s.link._pending:
+        s.step()
+        polls += 1
+    assert polls > 1 and s.link.counters["poll_budget_hits"] >= 1
+    assert s.link.counters["received"] == 1
+    s.check_accounting()
