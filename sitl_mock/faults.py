@@ -227,11 +227,16 @@ def fault_statustext(fault: Fault) -> tuple[int, str]:
         return crit, "Motor failure: landing"
     if k is FaultKind.GPS_LOST:
         return crit, "GPS 1: lost fix"
-    unit = {FaultKind.COMPASS_FAILED: "Compass", FaultKind.GYRO_FAILED: "Gyro", FaultKind.ACCEL_FAILED: "Accel"}
+    unit = {
+        FaultKind.COMPASS_FAILED: ("Compass", "compasses"),
+        FaultKind.GYRO_FAILED: ("Gyro", "gyros"),
+        FaultKind.ACCEL_FAILED: ("Accel", "accels"),
+    }
     if k in unit:
+        one, many = unit[k]
         if fault.redundant:
-            return warn, f"{unit[k]} 1 failed, using {unit[k]} 2"
-        return crit, f"All {unit[k].lower()}s failed: EKF failsafe"
+            return warn, f"{one} 1 failed, using {one} 2"
+        return crit, f"All {many} failed: EKF failsafe"
     return crit, "Camera failure"
 
 
