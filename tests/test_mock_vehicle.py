@@ -576,3 +576,58 @@ def test_read_only_parameters() -> None:
     replies = h.send(M.MAVLink_param_set_message(1, 1, b"BATT_CAPACITY", 1.0, M.MAV_PARAM_TYPE_REAL32))
     assert [r.param_value for r in replies if r.get_type() == "PARAM_VALUE"] == [6000]
     assert h.send(M.MAVLink_param_request_read_message(1, 1, b"NOPE", -1)) == []
+
+
+def test_mid_mission_landing_continues_with_the_next_takeoff() -> None:
+    h = Harness()
+    items = [*plan((40, 0, 10), takeoff=10)]
+    items += [
+        item(3, M.MAV_CMD_NAV_LAND),
+        item(4, TAKEOFF, alt=10),
+        item(5, M.MAV_CMD_NAV_WAYPOINT, *offset(0, 0), 10),
+        item(6, M.MAV_CMD_NAV_LAND),
+    ]
+    h.upload(items)
+    h.set_mode(GUIDED)
+    h.command(ARM, 1)
+    h.command(M.MAV_CMD_MISSION_START)
+    h.run_until(lambda: h.v.mission_state == M.MISSION_STATE_COMPLETE, 300)
+    assert reached(h) == [1, 2, 3, 4, 5, 6]
+    assert h.v.landed and not h.v.armed and h.v.at_home()
+
+
+def test_pause_resume_and_clear_refused_while_running() -> None:
+    h = Harness()
+    h.upload(plan((200, 0, 20), (200, 200, 20)))
+    h.set_mode(GUIDED)
+    h.command(ARM, 1)
+    h.command(M.MAV_CMD_MISSION_START)
+    h.run(12)
+    assert h.v.mission_seq == 2
+    replies = h.send(M.MAVLink_mission_clear_all_message(1, 1, 0))
+    assert replies[-1].get_type() == "MISSION_ACK" and replies[-1].type == M.MAV_MISSION_ERROR
+    assert h.set_mode(CopterMode.LOITER) == ACC
+    assert h.v.mission_state == M.MISSION_STATE_PAUSED
+    pos = h.v.position
+    h.run(5)
+    assert h.v.position == pos  # holds
+    assert h.set_mode(AUTO) == ACC
+    assert h.v.mission_seq == 2 and h.v.mission_state == M.MISSION_STATE_ACTIVE  # resumed, not restarted
+    h.run_until(lambda: h.v.mission_state == M.MISSION_STATE_COMPLETE, 120)
+    assert reached(h) == [1, 2, 3]
+
+
+def test_random_faults_reproducible_per_seed() -> None:
+    import random as _random
+
+    from sitl_mock.faults import RandomFaultRates
+
+    rates = RandomFaultRates({FaultKind.GPS_LOST: 60.0, FaultKind.CAMERA_DEAD: 30.0}, airborne_only=False)
+
+    def history(seed: str) -> list[str]:
+        h = Harness(random_faults=rates, rng=_random.Random(seed))
+        h.run(600, step=1.0)
+        return [t for t in h.texts() if "GPS" in t or "Camera" in t]
+
+    first = history("a")
+    assert first and history("a") == first  # the same seed replays the same faults
