@@ -2,3 +2,7 @@
 
 This package knows nothing of MAVLink.
 """
+
+from policies.config import Model, ModelError, load_model, model_fault_class, preset
+
+__all__ = ["Model", "ModelError", "load_model", "model_fault_class", "preset"]
