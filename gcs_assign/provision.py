@@ -54,7 +54,7 @@ def mission_model(mission: Mission) -> Any:
 
 
 def _stderr_progress(level: str, iteration: int, residual: float) -> None:
-    if iteration % 25 == 0 or residual < 1e-5:
+    if iteration % 50 == 0:
         print(f"  solving {level}: iteration {iteration}, residual {residual:.3g}", file=sys.stderr, flush=True)
 
 

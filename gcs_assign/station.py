@@ -388,7 +388,10 @@ class Station:
     def _idle(self, s: VehicleSlot, preference: str, now: float) -> None:
         """No task: a flying UAV returns to base and lands (serv, charge or nothing to do)."""
         snap = s.last_snapshot or s.est.snapshot(now)
-        if snap.landed is False and snap.mode not in ("RTL", "LAND"):
+        flying = snap.landed is False and snap.mode not in ("RTL", "LAND")
+        # Landed at base and wanting serv/charge: RTL there is the request (docs/station.md).
+        at_base_request = snap.landed is not False and snap.available and preference in ("serv", "charge")
+        if flying or at_base_request:
             seq = rtl_sequence(s.sysid, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
             s.task = Task("rtl", 0, seq)
             self.link.send_many(s.sysid, seq.start(now))

@@ -48,7 +48,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="ARG",
         help="extra argument passed to sitl-mock (repeatable), e.g. --mock-arg=--signing-key=K",
     )
-    parser.add_argument("--journal", metavar="FILE", help="crash-safe journal (SQLite)")  # fmt: skip
+    parser.add_argument("--journal", metavar="FILE", help="crash-safe journal (SQLite)")
+    parser.add_argument("--mock-out", action="append", default=[], metavar="URL",
+                        help="a further --out of the mock fleet (QGC or MAVSDK beside the station)")  # fmt: skip
 
 
 def _free_udp_port() -> int:
@@ -89,8 +91,8 @@ def summary_text(res: dict[str, Any], goal_rows: list[tuple[int, float, list[int
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the demo and print the summary (or the JSON result)."""
+def execute(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
+    """Run the demo once; returns the JSON result and the finished Station (for tests and tools)."""
     from gcs_assign.commands.run import open_station
 
     if args.speed <= 0 or not args.speed < 1000:
@@ -99,8 +101,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     port = _free_udp_port()
     sargs = _station_args(args, rrd)
+    extra = list(args.mock_arg) + [f"--out={o}" for o in getattr(args, "mock_out", [])]
     with open_station(sargs, f"udpin:127.0.0.1:{port}", meta={"case": args.case, "speed": args.speed}) as r:
-        mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, args.mock_arg,
+        mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, extra,
                           duration_s=args.max_wall_s + 30)  # fmt: skip
         st = r.station
         st.started = st.clock()
@@ -140,9 +143,13 @@ def run(args: argparse.Namespace) -> int:
             "sim_seconds": round(st.sim_time, 3),
             "wall_seconds": round(time.monotonic() - t0, 3),
         }
-        rows = [
-            (d.epoch, t, list(d.goals), list(d.assignment)) for d, t in zip(st.decisions, st.decision_sim, strict=True)
-        ]
+    return res, st
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo and print the summary (or the JSON result)."""
+    res, st = execute(args)
+    rows = [(d.epoch, t, list(d.goals), list(d.assignment)) for d, t in zip(st.decisions, st.decision_sim, strict=True)]
     if args.json:
         print(json.dumps(res))
     else:
