@@ -43,6 +43,15 @@ def now_ts(offset_s: float = 0.0) -> int:
     return mavlink_timestamp(time.time() + offset_s)
 
 
+_last_ts = [0]
+
+
+def fresh_ts() -> int:
+    """Now, but strictly after the last one handed out (two frames packed within 10 us must not collide)."""
+    _last_ts[0] = max(now_ts(), _last_ts[0] + 1)
+    return _last_ts[0]
+
+
 def frame(
     sysid: int = 1,
     compid: int = 1,
@@ -59,7 +68,7 @@ def frame(
         enc.signing.secret_key = key
         enc.signing.sign_outgoing = True
         enc.signing.link_id = link_id
-        enc.signing.timestamp = now_ts() if ts is None else ts
+        enc.signing.timestamp = fresh_ts() if ts is None else ts
     if msg is None:
         msg = enc.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4)
     return msg.pack(enc, force_mavlink1=v1)
