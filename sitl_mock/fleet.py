@@ -47,12 +47,16 @@ class VehicleLink:
         """Create the socket(s); raises OSError (e.g. port in use)."""
         e = self.engine
         kind = self.spec.kind
-        if kind in ("udpout", "udpin"):
-            self.endpoint = UdpEndpoint(self.spec, self.on_data, e.watch, e.unwatch)
-        elif kind == "tcp":
-            self.endpoint = TcpClientEndpoint(self.spec, self.on_data, e.watch, e.unwatch, e.now)
-        else:
-            self.endpoint = TcpServerEndpoint(self.spec, self.on_data, e.watch, e.unwatch)
+        try:
+            if kind in ("udpout", "udpin"):
+                self.endpoint = UdpEndpoint(self.spec, self.on_data, e.watch, e.unwatch)
+            elif kind == "tcp":
+                self.endpoint = TcpClientEndpoint(self.spec, self.on_data, e.watch, e.unwatch, e.now)
+            else:
+                self.endpoint = TcpServerEndpoint(self.spec, self.on_data, e.watch, e.unwatch)
+        except OSError as err:
+            why = err.strerror or str(err)
+            raise OSError(err.errno, f"vehicle {self.vehicle.sysid}: cannot open {self.spec}: {why}") from None
 
     def close(self) -> None:
         """Close the socket(s)."""
