@@ -116,8 +116,11 @@ class Station:
         self._first_decision_done = False
         self.link.accept = self._accept
         self._resumed = False
+        self._reread: set[int] = set()  # sysids whose mission in flight is re-read after a restart
         if journal is not None:
             self._resume(journal)
+        if not self._resumed:
+            self._pending.append("start")
 
     # ------------------------------------------------------------------ time
 
@@ -148,7 +151,9 @@ class Station:
         self.assignment = tuple(r.assignment)
         self.epoch = r.epoch
         self._resumed = True
+        self._reread = {s.sysid for s in self.vehicles.values() if self.assignment[s.index] > 0}
         journal.record("resume", 0.0, goals=list(r.priorities), assignment=list(r.assignment), epoch=r.epoch)
+        self._pending.append("resume")
         self._event("INFO", f"resumed from journal: goals {list(r.priorities)}, assignment {list(r.assignment)}")
 
     # ------------------------------------------------------------------ events & logging
@@ -228,6 +233,7 @@ class Station:
             for ev in self.link.pop_events():
                 self._event("WARN" if ev.kind == "address_conflict" else "INFO", f"link {ev.kind}: {ev.detail}")
             self.link.tick(now)
+            self._start_rereads(now)
             self._advance_tasks(now)
             for ev in self.goals.tick(self.sim_time):
                 self._goal_event(ev)
@@ -326,6 +332,8 @@ class Station:
                         self._event("INFO", f"uav{s.sysid} {name}: {a} -> {b}")
 
     def _can_decide(self, now: float) -> bool:
+        if self._reread or any(s.task is not None and s.task.kind == "resume" for s in self.vehicles.values()):
+            return False  # a restarted station first learns what the vehicles are flying
         if self._first_decision_done:
             return True
         if all(s.est.ready() for s in self.vehicles.values()):
@@ -430,10 +438,59 @@ class Station:
         self._event("WARN", f"uav{s.sysid}: {why}: re-uploading goal {task.goal}")
         self._start_goal(s, task.goal, now, attempts=task.attempts + 1)
 
+    def _start_rereads(self, now: float) -> None:
+        """After a restart: download each assigned vehicle's mission (MISSION_REQUEST_LIST), never blindly re-upload."""
+        for sysid in sorted(self._reread):
+            s = self.vehicles[sysid]
+            if self.link.address_of(sysid) is None or not s.est.ready():
+                continue
+            self._reread.discard(sysid)
+            dl = MissionDownload(sysid, 1, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
+            s.task = Task("resume", self.assignment[s.index], dl)
+            self.link.send_many(sysid, dl.start(now))
+            self._event("INFO", f"uav{sysid}: re-reading its mission after restart (goal {s.task.goal})")
+
+    def _mission_matches(self, goal: int, items: list[Any]) -> bool:
+        """True if a downloaded mission is a sweep of `goal`'s region (every waypoint inside it, within 15 m)."""
+        from gcs_assign.geo import distance_to_polygon
+
+        region = self.mission.region(self.mission.goal(goal).region)
+        wps = [it for it in items[1:] if it.command == 16]  # MAV_CMD_NAV_WAYPOINT
+        if len(wps) < 2:
+            return False
+        for it in wps:
+            e, n = self.mission.frame.to_en(it.x / 1e7, it.y / 1e7)
+            if not region.contains(e, n) and distance_to_polygon((e, n), region.polygon) > 15.0:
+                return False
+        return True
+
+    def _finish_reread(self, s: VehicleSlot, task: Task, now: float) -> None:
+        dl = task.seq
+        assert isinstance(dl, MissionDownload)
+        snap = s.last_snapshot or s.est.snapshot(now)
+        goal = task.goal
+        if dl.state == "done" and self._mission_matches(goal, dl.items) and snap.landed is False:
+            s.task = Task("goal", goal, dl, items=list(dl.items), last_sweep_seq=len(dl.items) - 1, reported=True)
+            self._journal("reread", sysid=s.sysid, goal=goal, items=len(dl.items), adopted=True)
+            self._event("INFO", f"uav{s.sysid}: mission for goal {goal} re-read ({len(dl.items)} items): adopted")
+            return
+        why = dl.error if dl.state != "done" else ("landed" if snap.landed is not False else "another mission")
+        self._journal("reread", sysid=s.sysid, goal=goal, adopted=False, why=why)
+        self._event("WARN", f"uav{s.sysid}: mission re-read not adopted ({why}): uploading goal {goal}")
+        s.task = None
+        if goal > 0 and self.goals.priorities[goal - 1] > 0 and snap.available:
+            self._start_goal(s, goal, now)
+
     def _advance_tasks(self, now: float) -> None:
         for s in self.vehicles.values():
             task = s.task
             if task is None:
+                continue
+            if task.kind == "resume":
+                if task.seq.state == "running":
+                    self.link.send_many(s.sysid, task.seq.tick(now))
+                else:
+                    self._finish_reread(s, task, now)
                 continue
             if task.retry_at is not None:
                 if now >= task.retry_at and self.assignment[s.index] == task.goal and task.goal > 0:
