@@ -170,6 +170,16 @@ class Model:
         """Level-2 state count N (eq. 19 under the encoding of docs/model.md)."""
         return 3**self.k * (self.k + 1) ** self.z * (2 * 3 * (self.k + 3)) ** self.z
 
+    @property
+    def goal_regions(self) -> tuple[int, ...]:
+        """Region 1..q of each goal (uav.goal_region)."""
+        return self.uav.goal_region
+
+    @property
+    def base_region(self) -> int:
+        """Region 1..q of the base (uav.base_region)."""
+        return self.uav.base_region
+
     def goal_names(self) -> list[str]:
         """`goal1..goalk`."""
         return [f"goal{j + 1}" for j in range(self.k)]

@@ -148,7 +148,8 @@ class _Term:
 class _ActionPlan:
     terms: list[_Term]
     perm: tuple[int, ...] | None  # transpose of a term's final tensor into canonical variable order
-    bshape: tuple[int, ...]  # broadcast shape (ndim m) of E[V(s') | s, a]
+    bshape: tuple[int, ...]  # broadcast shape (ndim m, internal order) of E[V(s') | s, a]
+    layout: tuple[int, ...] = ()  # variables of the final tensor, in its axis order
 
 
 # ------------------------------------------------------------------------------------------- solver
@@ -165,8 +166,7 @@ class FactoredSolver:
         self.sizes = tuple(int(s) for s in mdp.sizes)
         self.relevant = self._relevant_variables()
         self.rshape = tuple(self.sizes[v] if v in self.relevant else 1 for v in range(self.m))
-        self.cost = [np.asarray(c, dtype=np.float64) for c in mdp.cost]
-        self.cost_common = np.broadcast_to(np.asarray(mdp.cost_common, dtype=np.float64), self.rshape).copy()
+        self._set_order(tuple(range(self.m)))
         if split is None:
             plain = self._plan_all(False)
             splitp = self._plan_all(True)
@@ -175,11 +175,37 @@ class FactoredSolver:
         else:
             self.split = split
             self.plans = self._plan_all(split)
+        # internal axis order: the final layout of the largest backup, so that it needs no transpose
+        big = max(self.plans, key=lambda p: int(np.prod(p.bshape)))
+        if big.perm is not None:
+            old = (self.order, self.plans)
+            self._set_order(big.layout + tuple(v for v in range(self.m) if v not in big.layout))
+            self.plans = self._plan_all(self.split)
+            if max(self.plans, key=lambda p: int(np.prod(p.bshape))).perm is not None:
+                self._set_order(old[0])
+                self.plans = old[1]
         # maximise over the actions with the smallest Q tensors first, broadcasting as late as possible
         qsize = [
-            int(np.prod(np.broadcast_shapes(p.bshape, c.shape))) for p, c in zip(self.plans, self.cost, strict=True)
+            int(np.prod(np.broadcast_shapes(p.bshape, c.shape))) for p, c in zip(self.plans, self._cost_i, strict=True)
         ]
         self._max_order = sorted(range(len(self.plans)), key=lambda a: qsize[a])
+
+    def _set_order(self, order: tuple[int, ...]) -> None:
+        """Internal axis order of every tensor (the public API stays in the variables' own order)."""
+        self.order = order
+        self.pos = {v: i for i, v in enumerate(order)}
+        self.inverse = tuple(int(i) for i in np.argsort(order))
+        self._rshape_i = tuple(self.rshape[v] for v in order)
+        self._vshape_i = tuple(self.sizes[v] for v in order if v in self.relevant)
+        self._cost_i = [np.transpose(np.asarray(c, dtype=np.float64), order) for c in self.mdp.cost]
+        common = np.broadcast_to(np.asarray(self.mdp.cost_common, dtype=np.float64), self.rshape)
+        self._common_i = np.ascontiguousarray(np.transpose(common, order))
+
+    def _to_internal(self, arr: np.ndarray) -> np.ndarray:
+        return np.transpose(np.broadcast_to(arr, self.rshape), self.order)
+
+    def _to_public(self, arr: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(np.transpose(arr, self.inverse))
 
     # ---------------------------------------------------------------- relevance (exact reduction)
 
@@ -245,7 +271,7 @@ class FactoredSolver:
 
     def _order(self, facs: list[Factor]) -> list[Factor]:
         """Elimination order: next parents after their children, smallest intermediate tensor first."""
-        layout: list[Key] = [("n", v) for v in range(self.m) if v in self.relevant]
+        layout: list[Key] = [("n", v) for v in self.order if v in self.relevant]
         pending = {f.var: f for f in facs}
         order: list[Factor] = []
         while pending:
@@ -259,7 +285,7 @@ class FactoredSolver:
 
     def _plan(self, a: int, split: bool) -> _ActionPlan:
         facs = self._needed(self.mdp.factors[a], self.relevant)
-        start: list[Key] = [("n", v) for v in range(self.m) if v in self.relevant]
+        start: list[Key] = [("n", v) for v in self.order if v in self.relevant]
         terms: list[tuple[list[_Op], list[Key], np.ndarray | None]] = [([], start, None)]
         for f in self._order(facs):
             new_terms = []
@@ -277,8 +303,8 @@ class FactoredSolver:
             terms = new_terms
         layout = terms[0][1]
         cur = [k[1] for k in layout]
-        perm = tuple(cur.index(v) for v in sorted(cur))
-        bshape = tuple(self.sizes[v] if v in cur else 1 for v in range(self.m))
+        perm = tuple(cur.index(v) for v in sorted(cur, key=self.pos.__getitem__))
+        bshape = tuple(self.sizes[v] if v in cur else 1 for v in self.order)
         identity = perm == tuple(range(len(perm)))
         out_terms = []
         for ops, _, w in terms:
@@ -287,7 +313,7 @@ class FactoredSolver:
                 ops[-1] = _Gather(np.ascontiguousarray(ops[-1].lin.transpose(perm)))
                 identity = True
             out_terms.append(_Term(ops, w))
-        return _ActionPlan(out_terms, None if identity else perm, bshape)
+        return _ActionPlan(out_terms, None if identity else perm, bshape, tuple(cur))
 
     def _is_det(self, f: Factor) -> bool:
         if f.deterministic:
@@ -344,8 +370,8 @@ class FactoredSolver:
         out = []
         wshape = [1] * self.m
         for p in sc:
-            wshape[p] = self.sizes[p]
-        order = np.argsort(sc)
+            wshape[self.pos[p]] = self.sizes[p]
+        order = np.argsort([self.pos[p] for p in sc])
         for r, b in enumerate(basis):
             table = np.ascontiguousarray(rows[b].reshape(rest_shape))
             fac = Factor(f.var, table, rest_parents, f.next_parents, f"{f.name} [basis {r}]")
@@ -484,13 +510,10 @@ class FactoredSolver:
 
     # ---------------------------------------------------------------- backups
 
-    def expected_next(self, a: int, gv: np.ndarray, cache: dict[bytes, np.ndarray] | None = None) -> np.ndarray:
-        """E[gv(s') | s, a] in broadcast form, for gv a value tensor of shape `rshape`; `cache` holds the
-        shared prefix results of the same backup."""
+    def _expected(self, a: int, gv: np.ndarray, cache: dict[bytes, np.ndarray]) -> np.ndarray:
+        """E[gv(s') | s, a] for gv in internal order and broadcast form; `cache` holds shared prefixes."""
         plan = self.plans[a]
-        w0 = np.ascontiguousarray(gv).reshape(tuple(s for s, r in zip(self.sizes, self.rshape, strict=True) if r > 1))
-        if cache is None:
-            cache = {}
+        w0 = np.ascontiguousarray(gv).reshape(self._vshape_i)
         total: np.ndarray | None = None
         for term in plan.terms:
             w, start = w0, 0
@@ -511,32 +534,40 @@ class FactoredSolver:
         assert total is not None
         return total
 
-    def q_action(self, a: int, values: np.ndarray) -> np.ndarray:
-        """Q(s, a) = -J(s, a) + gamma * E[V(s')] (eq. 18), broadcast form over the relevant variables."""
-        ev = self.expected_next(a, self.mdp.gamma * values)
-        return ev - self.cost[a] - self.cost_common
-
-    def bellman(self, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """One value-iteration step V <- max_a Q(., a) (eq. 10), broadcast form."""
+    def _bellman(self, values: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """eq. 10 in internal order: out <- max_a (-J(., a) + gamma E[V(s')])."""
         gv = self.mdp.gamma * values
-        if out is None:
-            out = np.empty(self.rshape)
         cache: dict[bytes, np.ndarray] = {}
         acc: np.ndarray | None = None
         for a in self._max_order:
-            q = np.subtract(self.expected_next(a, gv, cache), self.cost[a])
+            q = np.subtract(self._expected(a, gv, cache), self._cost_i[a])
             if acc is None:
                 acc = q
             elif acc.shape == q.shape:
                 np.maximum(acc, q, out=acc)
             else:
                 acc = np.maximum(acc, q)
-        np.subtract(acc, self.cost_common, out=out)
+        np.subtract(acc, self._common_i, out=out)
         return out
+
+    def expected_next(self, a: int, values: np.ndarray) -> np.ndarray:
+        """E[V(s') | s, a] in broadcast form (variables' own order) for V of shape `rshape`."""
+        ev = self._expected(a, self._to_internal(values), {})
+        return self._to_public(ev)
+
+    def q_action(self, a: int, values: np.ndarray) -> np.ndarray:
+        """Q(s, a) = -J(s, a) + gamma * E[V(s')] (eq. 18), broadcast form over the relevant variables."""
+        q = self._expected(a, self.mdp.gamma * self._to_internal(values), {}) - self._cost_i[a] - self._common_i
+        return self._to_public(q)
+
+    def bellman(self, values: np.ndarray) -> np.ndarray:
+        """One value-iteration step V <- max_a Q(., a) (eq. 10), broadcast form of shape `rshape`."""
+        out = np.empty(self._rshape_i)
+        return self._to_public(self._bellman(np.ascontiguousarray(self._to_internal(values)), out))
 
     def max_iterations(self) -> int:
         """Iteration cap from ||V_{t+1} - V_t|| <= gamma^t max|J| (a safety net, never reached normally)."""
-        jmax = max(float(np.max(np.abs(c + self.cost_common))) for c in self.cost) + 1.0
+        jmax = max(float(np.max(np.abs(c + self._common_i))) for c in self._cost_i) + 1.0
         g = self.mdp.gamma
         return math.ceil(math.log(self.mdp.threshold / jmax) / math.log(g)) + 50
 
@@ -553,13 +584,13 @@ class FactoredSolver:
         t0 = time.perf_counter()
         g, thr = self.mdp.gamma, self.mdp.threshold
         cap = max_iter or self.max_iterations()
-        v = np.zeros(self.rshape)
-        nxt = np.empty(self.rshape)
-        diff = np.empty(self.rshape)
+        v = np.zeros(self._rshape_i)
+        nxt = np.empty(self._rshape_i)
+        diff = np.empty(self._rshape_i)
         it, resid, converged = 0, math.inf, False
         lo = hi = 0.0
         while it < cap:
-            self.bellman(v, out=nxt)
+            self._bellman(v, nxt)
             it += 1
             np.subtract(nxt, v, out=diff)
             if extrapolate:
@@ -576,7 +607,7 @@ class FactoredSolver:
                 if extrapolate:
                     v = v + g / (1 - g) * (lo + hi) / 2
                 break
-        return SolveResult(v, it, resid, time.perf_counter() - t0, converged)
+        return SolveResult(self._to_public(v), it, resid, time.perf_counter() - t0, converged)
 
     # ---------------------------------------------------------------- results
 
