@@ -16,7 +16,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.integration]
 N = 10
 
 
-def retry(fn, attempts: int = 8):
+def retry(fn: Callable[[], Any], attempts: int = 8) -> Any:
+    """Call fn until it stops failing an assertion (a lossy link loses some transactions)."""
     for i in range(attempts):
         try:
             return fn()
