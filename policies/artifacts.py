@@ -23,7 +23,7 @@ from policies._blas import blas_threads
 from policies.central import build_central
 from policies.config import Model, ModelError, model_fault_class, model_from_dict
 from policies.factored import expand
-from policies.solver import TIE_RTOL, FactoredSolver
+from policies.solver import TIE_RTOL, FactoredSolver, greedy_from_q
 from policies.spaces import (
     StateError,
     assignments,
@@ -86,7 +86,7 @@ def solve_uav(model: Model, progress: Callable[[int, float], None] | None = None
     res = solver.solve(progress)
     seconds = time.perf_counter() - t0
     bids = solver.q_table(res.values)  # eq. 18
-    policy = expand(solver.greedy(res.values, uav_tie_order(model.k)), solver.sizes).astype(np.int8)
+    policy = greedy_from_q(bids, uav_tie_order(model.k)).astype(np.int8)  # eq. 12 with the preference tie rule
     values = expand(res.values, solver.sizes)
     return LevelSolution(
         um.mdp.n_states, len(um.decisions), res.iterations, res.residual, seconds, res.converged, values, policy, bids

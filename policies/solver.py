@@ -37,6 +37,8 @@ Key = tuple[str, int]  # ("n", v): next-state axis of variable v; ("c", v): curr
 TIE_RTOL = 1e-10  # actions whose Q is within TIE_RTOL * (1 + |max Q|) of the best count as tied
 MAX_TERMS = 16  # cap on the number of deferred-weight terms per action
 BATCH_COST = 1400  # element-equivalents per matrix product inside a batched matmul (measured, ~0.5 us)
+KEEP_BUFFER = 1 << 16  # ops with outputs of at least this many elements reuse one buffer (large fresh
+# allocations are page-faulted in every backup; small ones are cheaper fresh, they stay hot in cache)
 MAX_BATCHES = 64  # in-place matmul along a middle axis only when the leading axes are few
 
 
@@ -70,13 +72,18 @@ class _Gather:
     def __init__(self, lin: np.ndarray) -> None:
         self.lin = lin
         self.size = lin.size
+        self.buf: np.ndarray | None = None
 
     def digest(self) -> bytes:
         """Content hash (ops with equal digests on equal inputs give equal outputs)."""
         return _digest("gather", self.lin)
 
     def __call__(self, w: np.ndarray) -> np.ndarray:
-        return np.take(w.reshape(-1), self.lin)
+        buf = self.buf if self.buf is not None else np.empty(self.lin.shape, dtype=w.dtype)
+        if self.lin.size >= KEEP_BUFFER:
+            self.buf = buf
+        # mode="clip" lets numpy write into `out` unbuffered; every index is in range by construction
+        return np.take(w.reshape(-1), self.lin, out=buf, mode="clip")
 
 
 class _Branch:
@@ -87,6 +94,8 @@ class _Branch:
     def __init__(self, lins: list[np.ndarray], probs: list[np.ndarray]) -> None:
         self.lins, self.probs = lins, probs
         self.size = lins[0].size * len(lins)
+        self.buf: np.ndarray | None = None
+        self.tmp: np.ndarray | None = None
 
     def digest(self) -> bytes:
         """Content hash."""
@@ -94,11 +103,16 @@ class _Branch:
 
     def __call__(self, w: np.ndarray) -> np.ndarray:
         flat = w.reshape(-1)
-        out = np.take(flat, self.lins[0])
+        if self.buf is None or self.tmp is None:
+            out, tmp = np.empty(self.lins[0].shape, dtype=w.dtype), np.empty(self.lins[0].shape, dtype=w.dtype)
+            if out.size >= KEEP_BUFFER:
+                self.buf, self.tmp = out, tmp
+        else:
+            out, tmp = self.buf, self.tmp
+        np.take(flat, self.lins[0], out=out, mode="clip")
         out *= self.probs[0]
-        tmp = np.empty_like(out)
         for lin, p in zip(self.lins[1:], self.probs[1:], strict=True):
-            np.take(flat, lin, out=tmp)
+            np.take(flat, lin, out=tmp, mode="clip")
             tmp *= p
             out += tmp
         return out
@@ -114,6 +128,8 @@ class _MatMul:
         self, perm: tuple[int, ...] | None, view: tuple[int, ...], table: np.ndarray, out: tuple[int, ...], right: bool
     ) -> None:
         self.perm, self.view, self.table, self.out, self.right = perm, view, table, out, right
+        self.buf: np.ndarray | None = None  # output and transposed-input buffers, reused every backup
+        self.tbuf: np.ndarray | None = None
         # work estimate in element-equivalents: output, a transposed copy, and a fixed cost per small
         # matrix product of the batch (tiny products are dominated by call overhead)
         batches = int(np.prod(view[:-2])) if len(view) > 2 else 1
@@ -126,11 +142,25 @@ class _MatMul:
         return _digest(f"matmul{self.perm}{self.view}{self.out}{self.right}", self.table)
 
     def __call__(self, w: np.ndarray) -> np.ndarray:
+        keep = w.size >= KEEP_BUFFER
         if self.perm is not None:
-            w = np.transpose(w, self.perm)
+            t = np.transpose(w, self.perm)
+            if not keep:
+                w = t.reshape(self.view)
+            else:
+                if self.tbuf is None:
+                    self.tbuf = np.empty(t.shape, dtype=w.dtype)
+                np.copyto(self.tbuf, t)
+                w = self.tbuf
         w = w.reshape(self.view)
-        r = np.matmul(w, self.table) if self.right else np.matmul(self.table, w)
-        return r.reshape(self.out)
+        a, b = (w, self.table) if self.right else (self.table, w)
+        if self.buf is None:
+            r = np.matmul(a, b)
+            if keep:
+                self.buf = r
+            return r.reshape(self.out)
+        np.matmul(a, b, out=self.buf)
+        return self.buf.reshape(self.out)
 
 
 _Op = _Gather | _Branch | _MatMul
@@ -189,6 +219,10 @@ class FactoredSolver:
             int(np.prod(np.broadcast_shapes(p.bshape, c.shape))) for p, c in zip(self.plans, self._cost_i, strict=True)
         ]
         self._max_order = sorted(range(len(self.plans)), key=lambda a: qsize[a])
+        # reusable buffers of one backup (the solver is used by one thread at a time)
+        self._gv = np.empty(self._rshape_i)
+        self._qbuf: list[np.ndarray | None] = [None] * len(self.plans)
+        self._accbuf: list[np.ndarray | None] = [None] * len(self.plans)
 
     def _set_order(self, order: tuple[int, ...]) -> None:
         """Internal axis order of every tensor (the public API stays in the variables' own order)."""
@@ -536,17 +570,26 @@ class FactoredSolver:
 
     def _bellman(self, values: np.ndarray, out: np.ndarray) -> np.ndarray:
         """eq. 10 in internal order: out <- max_a (-J(., a) + gamma E[V(s')])."""
-        gv = self.mdp.gamma * values
+        gv = np.multiply(self.mdp.gamma, values, out=self._gv)
         cache: dict[bytes, np.ndarray] = {}
         acc: np.ndarray | None = None
-        for a in self._max_order:
-            q = np.subtract(self._expected(a, gv, cache), self._cost_i[a])
+        for i, a in enumerate(self._max_order):
+            ev = self._expected(a, gv, cache)
+            if self._qbuf[i] is None:
+                q = np.subtract(ev, self._cost_i[a])
+                if q.size >= KEEP_BUFFER:
+                    self._qbuf[i] = q
+            else:
+                q = np.subtract(ev, self._cost_i[a], out=self._qbuf[i])
             if acc is None:
                 acc = q
             elif acc.shape == q.shape:
                 np.maximum(acc, q, out=acc)
             else:
-                acc = np.maximum(acc, q)
+                shape = np.broadcast_shapes(acc.shape, q.shape)
+                if self._accbuf[i] is None or self._accbuf[i].shape != shape:
+                    self._accbuf[i] = np.empty(shape)
+                acc = np.maximum(acc, q, out=self._accbuf[i])
         np.subtract(acc, self._common_i, out=out)
         return out
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from policies._blas import blas_threads
-from policies.artifacts import solve_model, uav_tie_order
+from policies.artifacts import solve_model, solve_uav, uav_tie_order
 from policies.config import preset
 from policies.factored import expand, explicit_matrices
 from policies.solver import FactoredSolver, greedy_from_q
@@ -101,6 +101,10 @@ def main() -> int:
             },
         },
     }
+    # level 1 alone (the explicit baseline solves level 1 alone too): the fair denominator of the ratio
+    with blas_threads(1):
+        alone = solve_uav(model)
+    report["factored"]["uav_alone_seconds"] = alone.seconds
     # the optional MacQueen/Porteus bounds stop (not the paper's rule): iterations, time, same policy?
     with blas_threads(1):
         t0 = time.perf_counter()
@@ -130,8 +134,8 @@ def main() -> int:
         ex["identical_policy"] = bool(np.array_equal(ep, u.policy.astype(np.int64)))
         ex["max_value_difference"] = float(np.max(np.abs(ev - u.values)))
         ex["same_iterations"] = ex["iterations"] == u.iterations
-        ex["ratio_vi"] = ex["vi_seconds"] / u.seconds
-        ex["ratio_build_and_vi"] = (ex["vi_seconds"] + ex["build_seconds"]) / u.seconds
+        ex["ratio_vi"] = ex["vi_seconds"] / alone.seconds
+        ex["ratio_build_and_vi"] = (ex["vi_seconds"] + ex["build_seconds"]) / alone.seconds
         report["explicit_uav"] = ex
     if args.json:
         print(json.dumps(report, indent=2))
@@ -145,6 +149,7 @@ def main() -> int:
             f"residual {d['residual']:.2e}, {d['seconds']:.2f} s"
         )
     print(f"  factored both levels: {f['both_levels_seconds']:.2f} s wall, peak RSS {f['peak_rss_mib']:.0f} MiB")
+    print(f"  factored uav alone (build + plan + VI): {f['uav_alone_seconds']:.2f} s")
     x = report["factored_extrapolated_uav"]
     print(
         f"  option --extrapolate (MacQueen/Porteus, uav): {x['iterations']} iterations, {x['seconds']:.2f} s, "
@@ -157,7 +162,7 @@ def main() -> int:
             f"VI {e['vi_seconds']:.1f} s, {e['iterations']} iterations, peak RSS {e['peak_rss_mib']:.0f} MiB"
         )
         print(
-            f"  ratio explicit/factored (level 1): VI {e['ratio_vi']:.1f}x, build+VI {e['ratio_build_and_vi']:.1f}x; "
+            f"  ratio explicit/factored uav alone: VI {e['ratio_vi']:.1f}x, build+VI {e['ratio_build_and_vi']:.1f}x; "
             f"identical policy: {e['identical_policy']}, max |dV| {e['max_value_difference']:.1e}, "
             f"same iterations: {e['same_iterations']}"
         )
