@@ -39,6 +39,7 @@ FORMAT = "gcs-assign-policies/1"
 MANIFEST = "manifest.json"
 MODEL_FILE = "model.json"
 MAX_SOLVE_ELEMENTS = 50_000_000  # reduced value tensor x actions: beyond this a model is refused
+MAX_ARTIFACT_STATES = 20_000_000  # per level: values (8 bytes) and policy are saved for every state
 
 Progress = Callable[[str, int, float], None]
 
@@ -62,13 +63,18 @@ class LevelSolution:
     bids: np.ndarray | None = None
 
 
+def _check_states(name: str, states: int) -> None:
+    if states > MAX_ARTIFACT_STATES:
+        raise ModelError(
+            f"{name} level", states, f"too many states to solve and store (limit {MAX_ARTIFACT_STATES:,} per level)"
+        )
+
+
 def _check_size(name: str, solver: FactoredSolver) -> None:
     reduced = int(np.prod(solver.rshape)) * len(solver.plans)
     if reduced > MAX_SOLVE_ELEMENTS:
         raise ModelError(
-            "model",
-            name,
-            f"level too large to solve: {reduced:,} value entries x actions (limit {MAX_SOLVE_ELEMENTS:,})",
+            f"{name} level", reduced, f"value tensor x actions too large to solve (limit {MAX_SOLVE_ELEMENTS:,})"
         )
 
 
@@ -81,6 +87,7 @@ def solve_uav(model: Model, progress: Callable[[int, float], None] | None = None
     """Solve level 1 (eq. 10-11) and compute the bids of every state and decision (eq. 18)."""
     t0 = time.perf_counter()
     um = build_uav(model)
+    _check_states("uav", um.mdp.n_states)
     solver = FactoredSolver(um.mdp)
     _check_size("uav", solver)
     res = solver.solve(progress)
@@ -97,6 +104,7 @@ def solve_central(model: Model, progress: Callable[[int, float], None] | None = 
     """Solve level 2 (eq. 10-11) and its optimal assignment policy (eq. 12) for every state."""
     t0 = time.perf_counter()
     cm = build_central(model)
+    _check_states("central", cm.mdp.n_states)
     solver = FactoredSolver(cm.mdp)
     _check_size("central", solver)
     res = solver.solve(progress)
@@ -114,6 +122,8 @@ def solve_model(model: Model, progress: Progress | None = None, parallel: bool =
     def cb(level: str) -> Callable[[int, float], None] | None:
         return None if progress is None else (lambda it, r: progress(level, it, r))
 
+    _check_states("uav", model.n_uav_states)  # fail before any work
+    _check_states("central", model.n_central_states)
     with blas_threads(1):
         if parallel:
             with ThreadPoolExecutor(max_workers=2) as pool:

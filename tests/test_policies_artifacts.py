@@ -195,6 +195,14 @@ def test_cli_query(art: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.Ca
     assert "goals[1]" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
+def test_too_large_models_are_refused_before_solving(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "big.toml"
+    f.write_text('base = "paper"\nz = 3\n')  # 80,621,568 central states
+    assert main(["solve", "--model", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert "80621568" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
 def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["policy", "query", "--policies", str(tmp_path)]) == 2
     assert "manifest.json" in capsys.readouterr().err
