@@ -74,6 +74,7 @@ def _station_args(args: argparse.Namespace, rrd: str) -> argparse.Namespace:
     return argparse.Namespace(
         mission=args.mission, policies=args.policies, rrd=rrd, rerun_connect=None, control="127.0.0.1:0",
         token=None, journal=args.journal, sysid=254, compid=191,
+        signing_key=getattr(args, "signing_key", None), require_signing=getattr(args, "require_signing", False),
     )  # fmt: skip
 
 

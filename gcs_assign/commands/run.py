@@ -53,6 +53,14 @@ def add_station_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--token", help="control API token (default: generated, written to the runtime file)")
     parser.add_argument("--journal", metavar="FILE", help="crash-safe journal (SQLite); restart resumes from it")
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key: 32 raw bytes, or a passphrase (SHA-256, as MAVProxy)",
+    )
+    parser.add_argument(
+        "--require-signing", action="store_true", help="reject (and count) unsigned frames; needs --signing-key"
+    )
     parser.add_argument("--sysid", type=int, default=254, help="the station's own MAVLink system id (default 254)")
     parser.add_argument("--compid", type=int, default=191,
                         help="own component id (default 191, onboard computer: not 255, beside QGC)")  # fmt: skip
@@ -88,6 +96,16 @@ def open_station(args: argparse.Namespace, connect: str, *, meta: dict[str, Any]
 
     if not 1 <= args.sysid <= 255 or not 0 <= args.compid <= 255:
         raise CommandError("--sysid must be 1..255 and --compid 0..255")
+    signing = None
+    if getattr(args, "require_signing", False) and not getattr(args, "signing_key", None):
+        raise CommandError("--require-signing needs --signing-key FILE")
+    if getattr(args, "signing_key", None):
+        from gcs_assign.signing import SigningConfig, SigningError, load_key
+
+        try:
+            signing = SigningConfig(load_key(args.signing_key), require=bool(args.require_signing))
+        except SigningError as exc:
+            raise CommandError(str(exc)) from exc
     try:
         mission = load_mission(args.mission) if args.mission else default_mission()
     except MissionError as exc:
@@ -100,7 +118,7 @@ def open_station(args: argparse.Namespace, connect: str, *, meta: dict[str, Any]
         raise CommandError(str(exc)) from exc
     with contextlib.ExitStack() as stack:
         try:
-            link = stack.enter_context(Link(connect, sysid=args.sysid, compid=args.compid))
+            link = stack.enter_context(Link(connect, sysid=args.sysid, compid=args.compid, signing=signing))
         except LinkError as exc:
             raise CommandError(f"--connect {connect}: {exc}") from exc
         runlog = None
