@@ -35,6 +35,7 @@ TASK_MSGS = frozenset(
 READY_GRACE_S = 10.0  # decide without a vehicle that has not reported all its telemetry after this long
 RETRY_BACKOFF_S = 3.0  # wait before retrying a failed mission upload / command sequence
 MAX_TASK_ATTEMPTS = 5  # then report the task failed and let the next decision re-plan
+IDLE_GRACE_S = 3.0  # wall seconds a started sweep may sit disarmed before it is launched again
 VEHICLE_LOG_INTERVAL_S = 0.5  # wall seconds between per-vehicle run-log samples
 
 
@@ -52,6 +53,7 @@ class Task:
     reported: bool = False
     camera_ok_throughout: bool = True
     reached: int = -1
+    done_at: float | None = None
 
 
 @dataclass
@@ -285,9 +287,12 @@ class Station:
         if mtype in TASK_MSGS and task is not None and task.seq.state == "running" and compid == 1:
             self.link.send_many(sysid, task.seq.on_message(msg, now))
             return
-        if mtype == "MISSION_ITEM_REACHED" and task is not None and task.kind in ("goal", "resume"):
-            task.reached = max(task.reached, int(msg.seq))
-            if task.last_sweep_seq >= 0 and msg.seq >= task.last_sweep_seq:
+        if mtype == "MISSION_ITEM_REACHED" and task is not None and task.kind == "goal" and task.seq.state == "done":
+            # Only once our upload and start are acknowledged: earlier reports belong to the previous mission.
+            seq = int(msg.seq)
+            if 1 <= seq < task.last_sweep_seq:
+                task.reached = max(task.reached, seq)
+            elif seq == task.last_sweep_seq and task.reached >= 1:
                 self._sweep_done(slot, now)
 
     # ------------------------------------------------------------------ goals achieved
@@ -499,6 +504,8 @@ class Station:
                 continue
             if task.seq.state == "running":
                 self.link.send_many(s.sysid, task.seq.tick(now))
+            if task.kind == "goal" and task.seq.state == "done" and task.last_sweep_seq >= 0:
+                self._watch_flight(s, task, now)
             if task.reported or task.seq.state == "running":
                 continue
             task.reported = True
@@ -508,6 +515,22 @@ class Station:
                 self._event("WARN", f"uav{s.sysid}: RTL failed: {task.seq.error}")
                 s.task = None
                 self._pending.append(f"uav{s.sysid}:rtl-failed")
+
+    def _watch_flight(self, s: VehicleSlot, task: Task, now: float) -> None:
+        """A started sweep whose vehicle sits disarmed on the ground (e.g. it auto-disarmed while a lost ack was
+        retried) is launched again, within the attempt budget."""
+        if task.done_at is None:
+            task.done_at = now
+            return
+        snap = s.last_snapshot
+        if snap is None or snap.armed is not False or not snap.available or now - task.done_at < IDLE_GRACE_S:
+            return
+        if task.attempts >= MAX_TASK_ATTEMPTS:
+            self._event("ERROR", f"uav{s.sysid}: goal {task.goal} sweep never got airborne; given up")
+            s.task = None
+            self._pending.append(f"uav{s.sysid}:task-failed")
+            return
+        self._restart_task(s, now, "disarmed on the ground instead of flying its sweep")
 
     def _report_upload(self, s: VehicleSlot, task: Task, now: float) -> None:
         ok = task.seq.state == "done"
@@ -522,7 +545,13 @@ class Station:
             self._event("INFO", f"uav{s.sysid}: goal {task.goal} mission uploaded and started")
             return
         self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}")
-        if task.attempts < MAX_TASK_ATTEMPTS:
+        seq = task.seq
+        snap = s.last_snapshot or s.est.snapshot(now)
+        if getattr(seq, "failed_step_name", None) in ("takeoff", "arm") and snap.landed is False:
+            # The first ack was lost and the vehicle is already up (ArduCopter refuses a second takeoff):
+            # go on at once with the airborne sequence (upload, jump to the first item, AUTO).
+            task.retry_at = now
+        elif task.attempts < MAX_TASK_ATTEMPTS:
             task.retry_at = now + RETRY_BACKOFF_S
         else:
             self._event("ERROR", f"uav{s.sysid}: goal {task.goal} given up after {task.attempts} attempts")
