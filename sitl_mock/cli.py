@@ -16,9 +16,11 @@ examples:
   sitl-mock --vehicles 2 --out udpout:127.0.0.1:14550
   sitl-mock --scenario builtin:case2 --speed 10 --out udpout:127.0.0.1:14550 --out udpout:127.0.0.1:14560
   sitl-mock --vehicles 3 --out udpin:0.0.0.0:14600      (vehicle i listens on port 14600 + i - 1)
+  sitl-mock --out udpout:127.0.0.1:14550 --signing-key fleet.key --require-signing
 
 link URLs: udpout:HOST:PORT (send to), udpin:HOST:PORT / tcpin:HOST:PORT (listen; port + index per vehicle),
 tcp:HOST:PORT (connect). Built-in scenarios: builtin:paper, builtin:case1, builtin:case2, builtin:case3.
+signing key file: exactly 32 bytes = the raw key, else a passphrase (SHA-256, as MAVProxy's signing setup).
 """
 
 
@@ -41,6 +43,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--status", type=float, default=0.0, metavar="SECONDS", help="print a status line every SECONDS (0 = off)"
     )
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key: 32 raw bytes, or a passphrase (SHA-256, as MAVProxy); signs every frame",
+    )
+    p.add_argument(
+        "--require-signing",
+        action="store_true",
+        help="reject (and count) unsigned incoming frames except RADIO_STATUS; needs a signing key",
+    )
     return p
 
 
@@ -48,7 +60,19 @@ def _status_line(fleet) -> str:
     parts = [f"t={fleet.sim_time:7.1f}s"]
     for v in fleet.vehicles:
         parts.append(f"{v.sysid}:{v.mode}/{v.state}/{v.soc * 100:.0f}%")
+    sig = fleet.signing_stats()
+    if sig["enabled"]:
+        parts.append(
+            f"signing: in {sig['accepted_signed']} rejected unsigned={sig['unsigned']} "
+            f"bad_signature={sig['bad_signature']} replay={sig['replay']}"
+        )
     return " ".join(parts)
+
+
+def _signing_note(fleet) -> str:
+    if fleet.signing_key_id is None:
+        return ""
+    return f", signing key {fleet.signing_key_id} ({'required' if fleet.require_signing else 'unsigned accepted'})"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -56,6 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from sitl_mock.fleet import Fleet  # imported late: --help stays fast
     from sitl_mock.scenario import ScenarioError
+    from sitl_mock.signing import key_file_warnings, load_key
 
     outs = args.out or ["udpout:127.0.0.1:14550"]
     try:
@@ -65,6 +90,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError("--speed must be > 0")
         if args.duration is not None and args.duration < 0:
             raise ValueError("--duration must be >= 0")
+        key = None
+        if args.signing_key is not None:
+            key = load_key(args.signing_key)
+            for w in key_file_warnings(args.signing_key):
+                print(f"sitl-mock: warning: {w}", file=sys.stderr)
         fleet = Fleet(
             n=args.vehicles,
             outs=outs,
@@ -72,6 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             speed=args.speed,
             seed=args.seed,
             sysid_base=args.sysid_base,
+            signing_key=key,
+            require_signing=args.require_signing,
         )
         fleet.start()
     except (ScenarioError, ValueError, OSError) as e:
@@ -87,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     n = len(fleet.vehicles)
     print(
         f"sitl-mock: {n} vehicle(s), sysids {fleet.vehicles[0].sysid}..{fleet.vehicles[-1].sysid}, "
-        f"speed {args.speed:g}, scenario {fleet.scenario.name}, out {' '.join(outs)}",
+        f"speed {args.speed:g}, scenario {fleet.scenario.name}, out {' '.join(outs)}{_signing_note(fleet)}",
         file=sys.stderr,
         flush=True,
     )

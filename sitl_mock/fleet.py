@@ -13,7 +13,10 @@ from sitl_mock.geo import LocalFrame
 from sitl_mock.impairment import Impairment
 from sitl_mock.link import Endpoint, LinkSpec, TcpClientEndpoint, TcpServerEndpoint, UdpEndpoint, parse_url
 from sitl_mock.mav import COMP_AP, COMP_CAMERA, mavlink
-from sitl_mock.scenario import Scenario, load_scenario, rng_for
+from sitl_mock.scenario import Scenario, ScenarioError, load_scenario, rng_for
+from sitl_mock.signing import COUNTER_KEYS, REJECT_KINDS, LinkSigning, SigningKeyError, VehicleSigning, check_key
+from sitl_mock.signing import key_id as signing_key_id
+from sitl_mock.signing import load_key as load_signing_key
 from sitl_mock.vehicle import Vehicle
 
 T = TypeVar("T")
@@ -23,18 +26,30 @@ HEARTBEAT_ID = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
 
 class VehicleLink:
-    """One vehicle on one output: its endpoint, MAVLink encoders per component, parsers, impairment."""
+    """One vehicle on one output: its endpoint, MAVLink encoders per component, parsers, impairment, signing."""
 
-    def __init__(self, engine: Engine, vehicle: Vehicle, spec: LinkSpec, up: Impairment, down: Impairment) -> None:
+    def __init__(
+        self,
+        engine: Engine,
+        vehicle: Vehicle,
+        spec: LinkSpec,
+        up: Impairment,
+        down: Impairment,
+        signing: LinkSigning | None = None,
+    ) -> None:
         self.engine = engine
         self.vehicle = vehicle
         self.spec = spec
         self.up = up
         self.down = down
+        self.signing = signing
         self.enc = {
             COMP_AP: mavlink.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=COMP_AP),
             COMP_CAMERA: mavlink.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=COMP_CAMERA),
         }
+        if signing is not None:
+            for enc in self.enc.values():
+                signing.setup(enc)
         self._parsers: dict[object, Any] = {}
         self.endpoint: Endpoint | None = None
         self.tx_packets = 0
@@ -42,6 +57,7 @@ class VehicleLink:
         self.rx_packets = 0
         self.rx_messages = 0
         self.rx_bad = 0
+        self.rx_rejected = 0  # decoded but refused by signing (unsigned, bad signature, replay)
 
     def open(self) -> None:
         """Create the socket(s); raises OSError (e.g. port in use)."""
@@ -75,7 +91,10 @@ class VehicleLink:
         ep = self.endpoint
         if ep is None:
             return
-        data = msg.pack(self.enc[comp])
+        enc = self.enc[comp]
+        if self.signing is not None:
+            self.signing.stamp(enc)
+        data = msg.pack(enc)
         self.tx_packets += 1
         self.tx_bytes += len(data)
         if not self.down.params.active:
@@ -118,6 +137,9 @@ class VehicleLink:
             if m.get_type() == "BAD_DATA":
                 self.rx_bad += 1
                 continue
+            if self.signing is not None and self.signing.check(m) is not None:
+                self.rx_rejected += 1
+                continue
             self.rx_messages += 1
             self.vehicle.handle(m, (self, key))
 
@@ -133,6 +155,8 @@ class Fleet:
         speed: float = 1.0,
         seed: int = 0,
         sysid_base: int = 1,
+        signing_key: bytes | None = None,
+        require_signing: bool = False,
     ) -> None:
         self.scenario = load_scenario(scenario)
         n = self.scenario.vehicles if n is None else n
@@ -145,6 +169,7 @@ class Fleet:
             raise ValueError("at least one output URL is needed")
         self.speed = speed
         self.seed = seed
+        self.signing_key, self.require_signing = self._signing_setup(signing_key, require_signing)
         self.engine = Engine(speed)
         lat, lon, alt = self.scenario.origin
         self.frame = LocalFrame(lat, lon)
@@ -167,6 +192,8 @@ class Fleet:
                 wall=self.engine.now,
             )
             v.emit = self._emitter(v)
+            if self.signing_key is not None:
+                v.signing = VehicleSigning(self.signing_key, self.require_signing)
             imp = self.scenario.impairment_for(spec.sysid)
             self.links[v.sysid] = [
                 VehicleLink(
@@ -175,6 +202,7 @@ class Fleet:
                     ls.for_vehicle(index),
                     Impairment(imp.up, rng_for(seed, spec.sysid, f"up:{j}")),
                     Impairment(imp.down, rng_for(seed, spec.sysid, f"down:{j}")),
+                    v.signing.link(j) if v.signing is not None else None,
                 )
                 for j, ls in enumerate(self.specs)
             ]
@@ -185,6 +213,26 @@ class Fleet:
         self._started = False
         self._stopped = False
         self._stagger = rng_for(seed, 0, "stagger")
+
+    def _signing_setup(self, key: bytes | None, require: bool) -> tuple[bytes | None, bool]:
+        """The key (argument, else the scenario's key_file) and whether signing is required (either asks)."""
+        sc = self.scenario
+        if key is None and sc.signing_key_file is not None:
+            try:
+                key = load_signing_key(sc.signing_key_file)
+            except SigningKeyError as e:
+                raise ScenarioError(f"{sc.name}: signing.key_file: {e}") from None
+        require = bool(require or sc.require_signing)
+        if key is None:
+            if require:
+                raise ValueError("require_signing needs a signing key")
+            return None, False
+        return check_key(key), require
+
+    @property
+    def signing_key_id(self) -> str | None:
+        """Fingerprint of the signing key (None without signing); the key itself is never shown."""
+        return None if self.signing_key is None else signing_key_id(self.signing_key)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> Fleet:
@@ -285,9 +333,31 @@ class Fleet:
             "rx_packets": sum(lk.rx_packets for lk in links),
             "rx_messages": sum(lk.rx_messages for lk in links),
             "rx_bad": sum(lk.rx_bad for lk in links),
+            "rx_rejected": sum(lk.rx_rejected for lk in links),
+            "signing": self.signing_stats(),
             "engine_errors": self.engine.errors,
             "engine_cpu_s": self.engine.cpu_s,
             "lost": [v.sysid for v in self.vehicles if v.lost],
+        }
+
+    def signing_stats(self) -> dict[str, Any]:
+        """Signing: enabled, require, key_id, counters summed over the fleet (signed_out, accepted_signed,
+        accepted_unsigned, unsigned, bad_signature, replay and the replay reasons) and `rejected` per sysid."""
+        total = dict.fromkeys(COUNTER_KEYS, 0)
+        per: dict[int, dict[str, int]] = {}
+        for v in self.vehicles:
+            if v.signing is None:
+                continue
+            for k, n in v.signing.counts().items():
+                total[k] += n
+            per[v.sysid] = v.signing.rejected()
+        return {
+            "enabled": self.signing_key is not None,
+            "require": self.require_signing,
+            "key_id": self.signing_key_id,
+            **total,
+            "rejected": {k: total[k] for k in REJECT_KINDS},
+            "per_vehicle": per,
         }
 
     # ------------------------------------------------------------------ wiring

@@ -67,6 +67,8 @@ class Scenario:
     overrides: dict[int, VehicleOverride] = field(default_factory=dict)
     faults: list[tuple[int, ScheduledFault]] = field(default_factory=list)
     layout: dict[str, Any] = field(default_factory=dict)
+    signing_key_file: str | None = None  # [signing] key_file (relative paths: to the scenario file's folder)
+    require_signing: bool = False  # [signing] require
 
     def home_of(self, index: int) -> tuple[float, float]:
         """Default home (east, north metres from the origin) of the index-th vehicle (0-based)."""
@@ -223,6 +225,7 @@ TOP_KEYS = {
     "vehicle",
     "fault",
     "layout",
+    "signing",
 }
 
 
@@ -290,8 +293,23 @@ def _from_dict(data: Mapping[str, Any], name: str) -> Scenario:
     for i, f in enumerate(data.get("fault", [])):
         sc.faults.append(_fault(f, f"fault[{i}]"))
     sc.layout = dict(data.get("layout", {}))
+    if "signing" in data:
+        sc.signing_key_file, sc.require_signing = _signing(data["signing"], "signing")
     sc.vehicle_specs()  # validate the per-vehicle merges now
     return sc
+
+
+def _signing(table: Any, where: str) -> tuple[str | None, bool]:
+    if not isinstance(table, Mapping):
+        raise ValueError(f"{where}: expected a table with key_file and require")
+    unknown = sorted(set(table) - {"key_file", "require"})
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; known: ['key_file', 'require']")
+    key_file = table.get("key_file")
+    if key_file is not None and (not isinstance(key_file, str) or not key_file.strip()):
+        raise ValueError(f"{where}.key_file: expected a file path")
+    require = _convert(table.get("require", False), False, f"{where}.require")
+    return key_file, require
 
 
 def _soc(v: Any, where: str) -> float:
@@ -355,7 +373,12 @@ def load_scenario(source: str | Path | Scenario | None) -> Scenario:
         raise ScenarioError(f"{path}: invalid TOML: {e}") from None
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
-    return from_dict(_resolve(raw, str(path)), path.stem)
+    sc = from_dict(_resolve(raw, str(path)), path.stem)
+    if sc.signing_key_file is not None and not Path(sc.signing_key_file).expanduser().is_absolute():
+        sc.signing_key_file = str(path.parent / sc.signing_key_file)
+    elif sc.signing_key_file is not None:
+        sc.signing_key_file = str(Path(sc.signing_key_file).expanduser())
+    return sc
 
 
 def rng_for(seed: int, sysid: int, purpose: str) -> random.Random:

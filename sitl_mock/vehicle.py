@@ -27,6 +27,7 @@ from sitl_mock.mav import (
     parse_mode,
 )
 from sitl_mock.mission import RELATIVE_FRAMES, MissionItem, MissionServer
+from sitl_mock.signing import REJECT_KINDS, VehicleSigning
 from sitl_mock.telemetry import DEFAULT_INTERVALS, TelemetryMixin
 
 M = mavlink
@@ -289,8 +290,16 @@ class Vehicle(TelemetryMixin, CommandMixin):
         self.intervals_version = 0
         self._last_cmd: tuple[Any, float, Any] | None = None
         self.counters: dict[str, int] = {}
+        self.signing: VehicleSigning | None = None  # set by the Fleet when a signing key is configured
 
     # ------------------------------------------------------------------ public read-only view
+    @property
+    def signing_rejected(self) -> dict[str, int]:
+        """Incoming frames rejected by signing on all links: unsigned, bad_signature, replay (zeros when off)."""
+        if self.signing is None:
+            return dict.fromkeys(REJECT_KINDS, 0)
+        return self.signing.rejected()
+
     @property
     def soc(self) -> float:
         """State of charge 0..1."""
