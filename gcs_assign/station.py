@@ -37,6 +37,7 @@ RETRY_BACKOFF_S = 3.0  # wait before retrying a failed mission upload / command 
 MAX_TASK_ATTEMPTS = 5  # then report the task failed and let the next decision re-plan
 IDLE_GRACE_S = 3.0  # wall seconds a started sweep may sit disarmed before it is launched again
 VEHICLE_LOG_INTERVAL_S = 0.5  # wall seconds between per-vehicle run-log samples
+FULL_DETECT_INTERVAL_S = 1.0  # wall seconds between event-detection passes over every vehicle
 
 
 @dataclass
@@ -115,6 +116,8 @@ class Station:
         self.events: list[dict[str, Any]] = []
         self.started = clock()
         self._pending: list[str] = []
+        self._dirty: set[int] = set()  # vehicles heard from since the last event detection
+        self._full_detect_at = -math.inf
         self._first_decision_done = False
         self.link.accept = self._accept
         self._resumed = False
@@ -266,6 +269,7 @@ class Station:
         if slot is None:
             return
         mtype = msg.get_type()
+        self._dirty.add(sysid)
         reading = telemetry.parse(msg, mtype)
         if reading is not None:
             boot = getattr(msg, "time_boot_ms", None)
@@ -316,7 +320,14 @@ class Station:
     # ------------------------------------------------------------------ event detection
 
     def _detect(self, now: float) -> None:
-        for s in self.vehicles.values():
+        # Only vehicles heard from since the last pass, and all of them once a second (timeouts: link loss, camera).
+        if now - self._full_detect_at >= FULL_DETECT_INTERVAL_S:
+            self._full_detect_at = now
+            slots = list(self.vehicles.values())
+        else:
+            slots = [self.vehicles[i] for i in self._dirty]
+        self._dirty.clear()
+        for s in slots:
             snap = s.est.snapshot(now)
             if s.task is not None and s.task.kind in ("goal", "resume") and not snap.camera_ok:
                 s.task.camera_ok_throughout = False
