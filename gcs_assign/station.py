@@ -111,6 +111,7 @@ class Station:
         self.epoch = 0
         self.decisions: list[Decision] = []
         self.decision_sim: list[float] = []
+        self.mission_log: list[tuple[int, int, list[Any]]] = []  # (sysid, goal, items) of every mission sent
         self.uploads = {"ok": 0, "failed": 0, "retried": 0}
         self.achievements: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
@@ -444,6 +445,7 @@ class Station:
             gcs_compid=self.link.compid,
         )
         s.task = Task("goal", goal, seq, items=items, last_sweep_seq=last, attempts=attempts)
+        self.mission_log.append((s.sysid, goal, items))
         self.link.send_many(s.sysid, seq.start(now))
         self._event("INFO", f"uav{s.sysid}: mission for goal {goal} ({len(items)} items, attempt {attempts})")
 
