@@ -82,7 +82,11 @@ def route_distance_m(
 
 
 class RangeModel:
-    """Precomputed sweeps of every goal region for one vehicle (spacing) in one mission."""
+    """Precomputed sweeps of every goal region for one vehicle (spacing) in one mission.
+
+    Everything of d_j(l) that does not depend on the position is computed once here: per sweep order its entry
+    point, its length and its exit -> base leg, and the vertical-leg equivalents; `goal_distance_m` then adds
+    the same terms in the same order as `route_distance_m` (bit-identical results)."""
 
     def __init__(self, mission: Mission, vehicle: Vehicle) -> None:
         self.mission = mission
@@ -92,6 +96,12 @@ class RangeModel:
             sweep_variants(mission.region(g.region), vehicle.spacing_m) for g in mission.goals
         ]
         self._sweep_len = [min(path_length(v) for v in vs) if vs else 0.0 for vs in self._variants]
+        # per goal: (entry east, entry north, sweep length, exit -> base) of each order, as route_distance_m adds them
+        self._legs: list[tuple[tuple[float, float, float, float], ...]] = [
+            tuple((float(v[0][0]), float(v[0][1]), path_length(v), distance(v[-1], self.base)) for v in vs)
+            for vs in self._variants
+        ]
+        self._vertical = {a: vertical_equivalent_m(vehicle, a) for a in (False, True)}
 
     def sweep_length_m(self, goal_id: int) -> float:
         """Length of goal j's region sweep (metres)."""
@@ -99,11 +109,17 @@ class RangeModel:
 
     def goal_distance_m(self, goal_id: int, position_en: Sequence[float], airborne: bool = False) -> float:
         """d_j(l): position -> sweep -> base (shortest order) plus the vertical-leg equivalent, metres."""
-        vs = self._variants[goal_id - 1]
-        if not vs:
+        legs = self._legs[goal_id - 1]
+        if not legs:
             return math.inf
-        d, _ = route_distance_m(position_en, vs, self.base)
-        return d + vertical_equivalent_m(self.vehicle, airborne)
+        x, y = position_en[0], position_en[1]
+        hypot = math.hypot
+        best = math.inf
+        for ex, ey, length, back in legs:
+            d = hypot(x - ex, y - ey) + length + back
+            if d < best:
+                best = d
+        return best + self._vertical[bool(airborne)]
 
     def distances_m(self, position_en: Sequence[float], airborne: bool = False) -> tuple[float, ...]:
         """d_j(l) for every goal 1..k."""
