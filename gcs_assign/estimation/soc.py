@@ -33,6 +33,12 @@ _OCV_SOC = np.asarray(OCV_SOC)
 _OCV_V = np.asarray(OCV_CELL_V)
 
 
+def _inv_1x1(s: np.ndarray) -> np.ndarray:
+    """Inverse of the 1x1 innovation covariance: its reciprocal, exactly what numpy.linalg.inv returns for a
+    1x1 matrix, without the LAPACK call (filterpy's `KalmanFilter.inv` hook)."""
+    return 1.0 / s
+
+
 def ocv_cell_v(soc: float) -> float:
     """Open-circuit voltage of one LiPo cell at this SOC (clamped to 0..1), volts."""
     return float(np.interp(min(1.0, max(0.0, soc)), _OCV_SOC, _OCV_V))
@@ -95,6 +101,7 @@ class SocFilter:
         kf.F = np.eye(1)
         kf.H = np.eye(1)
         kf.B = np.eye(1)
+        kf.inv = _inv_1x1
         self._kf = kf
         self._clear()
 
@@ -231,7 +238,8 @@ class SocFilter:
                 self.resets += 1
             return
         self._runs[which] = 0
-        self._kf.update(np.array([[z]]), R=np.array([[r]]))
+        # z as a float with H given: filterpy skips reshape_z and its deepcopy of z is trivial (same arithmetic)
+        self._kf.update(z, R=np.array([[r]]), H=self._kf.H)
         self._clamp()
 
     def _measure_remaining(self, fraction: float) -> None:
