@@ -238,9 +238,10 @@ def table5(tr: dict[str, Any]) -> list[str]:
             j = a[0] or a[1]
             idle, busy = (1, 2) if a[1] else (2, 1)
             paper = PAPER_T5["one1" if a[1] else "one0"].format(j=j)
+            why = s(f"UAV {idle} idle: unavailable, severe or prefers charge")
             ours = (
                 f"goal {j} high {s(f'goal {j} high')}; UAV {busy} available {s(f'UAV {busy} available')}; UAV {idle} "
-                f"unavailable, severe or preferring charge {s(f'UAV {idle} idle: unavailable, severe or prefers charge')}"
+                f"unavailable, severe or preferring charge {why}"
             )
             verdict = "matches, see note 2"
         else:
@@ -316,8 +317,8 @@ def seq_section(seqs: dict[int, dict[str, Any]], n_seeds: int) -> list[str]:
         "achieved goal 2 in the same way (the paper explains it as positioning); in ours it is UAV 1 that keeps "
         "its achieved goal 1 because UAV 2 at the base and UAV 1 at goal 1 look the same to the central "
         "state, which has no locations (eq. 19), and the tie goes to [1,3].",
-        f"* **Goal 2 before goal 1 (cases 2 and 3)**. With one UAV working, it takes its preferred goal: goal 2, for "
-        f"the same eta reason; the paper takes goal 1 first. Both are high priority with zeta_1 = zeta_2 (eq. 21), "
+        "* **Goal 2 before goal 1 (cases 2 and 3)**. With one UAV working, it takes its preferred goal: goal 2, for "
+        "the same eta reason; the paper takes goal 1 first. Both are high priority with zeta_1 = zeta_2 (eq. 21), "
         "so the central cost does not separate them; the bids do.",
         f"* **One more epoch in case 3**. A UAV that leaves to charge is unavailable for at least one decision "
         f"epoch and back with return_prob = 0.5 per epoch ({M} section 4, 'Transitions', per UAV; return_prob is "

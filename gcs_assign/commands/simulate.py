@@ -34,7 +34,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="solved policy artifacts (default: the station's cache of the paper model, solved if "
                         "missing)")  # fmt: skip
     parser.add_argument("--most-likely", action="store_true",
-                        help="every random event takes its outcome of probability >= 0.5 (the seed is ignored)")  # fmt: skip
+                        help="every random event takes its outcome of probability >= 0.5 (seed ignored)")  # fmt: skip
     parser.add_argument("--policy", choices=POLICY_CHOICES, default="mdp",
                         help="decision rule: the MDP (default) or a baseline of policies.baselines")  # fmt: skip
     parser.add_argument("--range-loss", type=float, default=0.0, metavar="P",
