@@ -325,7 +325,8 @@ class Fleet:
         self.call(lambda: self.vehicle(sysid).inject_fault(fault))
 
     def stats(self) -> dict[str, Any]:
-        """Counters: packets/bytes sent and received, bad packets, engine errors and CPU."""
+        """Counters: packets/bytes sent and received, bad packets, signing rejections and `signing_stats()`,
+        engine errors and CPU."""
         links = [link for ls in self.links.values() for link in ls]
         return {
             "tx_packets": sum(lk.tx_packets for lk in links),
