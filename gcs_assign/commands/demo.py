@@ -49,6 +49,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="extra argument passed to sitl-mock (repeatable), e.g. --mock-arg=--signing-key=K",
     )
     parser.add_argument("--journal", metavar="FILE", help="crash-safe journal (SQLite)")
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="sign the link (station and mock fleet) with this MAVLink 2 key or passphrase file",
+    )
+    parser.add_argument(
+        "--require-signing", action="store_true", help="station and mock reject unsigned frames (needs --signing-key)"
+    )
     parser.add_argument("--mock-out", action="append", default=[], metavar="URL",
                         help="a further --out of the mock fleet (QGC or MAVSDK beside the station)")  # fmt: skip
 
@@ -103,6 +111,8 @@ def execute(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
     port = _free_udp_port()
     sargs = _station_args(args, rrd)
     extra = list(args.mock_arg) + [f"--out={o}" for o in getattr(args, "mock_out", [])]
+    if getattr(args, "signing_key", None):
+        extra += ["--signing-key", str(args.signing_key)] + (["--require-signing"] if args.require_signing else [])
     with open_station(sargs, f"udpin:127.0.0.1:{port}", meta={"case": args.case, "speed": args.speed}) as r:
         mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, extra,
                           duration_s=args.max_wall_s + 30)  # fmt: skip
