@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 from gcs_assign.cli import CommandError
-from gcs_assign.commands import not_built
 from gcs_assign.commands.solve import add_model_args, model_from_args
 from policies.artifacts import ArtifactError, load_policies
 from policies.config import ModelError
@@ -37,8 +36,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         '"commitment", "available"}, ...]} on stdin and prints the bids, preferences and assignment.',
     )
     q.add_argument("--policies", type=Path, required=True, metavar="DIR")
-    t = sub.add_parser("trends", help="derive the policy trends of Tables 4 and 5 (not built yet)")
-    t.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    t = sub.add_parser(
+        "trends",
+        help="derive the paper's Tables 4 and 5 from solved policies: conditions under which each choice is made",
+        description="For each top preference (level 1) and each central assignment: the conditions on the state "
+        "variables under which it is chosen, with counts and shares.",
+    )
+    t.add_argument("--policies", type=Path, required=True, metavar="DIR")
+    t.add_argument("--json", action="store_true", help="print the trends as JSON")
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -72,6 +77,18 @@ def _query(args: argparse.Namespace) -> int:
     return 0
 
 
+def _trends(args: argparse.Namespace) -> int:
+    from policies.trends import format_trends, trends
+
+    try:
+        pol = load_policies(args.policies)
+    except ArtifactError as exc:
+        raise CommandError(str(exc)) from None
+    d = trends(pol)
+    print(json.dumps(d) if args.json else format_trends(d))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Dispatch to export / query / trends."""
     action = getattr(args, "policy_command", None)
@@ -80,6 +97,6 @@ def run(args: argparse.Namespace) -> int:
     if action == "query":
         return _query(args)
     if action == "trends":
-        return not_built("policy trends", 7)
+        return _trends(args)
     print("gcs-assign policy: choose an action: export, query or trends (see --help)", file=sys.stderr)
     return 2
