@@ -486,6 +486,227 @@ PARSERS: dict[str, Callable[[Any], Reading]] = {
 }
 
 
+# ----------------------------------------------------------------------------- fast path
+#
+# For genuine pymavlink messages (the station's whole input) the fields are plain ints: these read them directly
+# and return a reading only when every field is an int inside its range, which is exactly the case where the
+# generic parsers above add no issue. Anything else (a wrong type, an out-of-range value, a missing attribute,
+# a getter that raises) returns None and the generic parser handles the message, so readings and issues are
+# the same either way.
+
+
+def _fast_src(msg: Any) -> tuple[int | None, int | None]:
+    sysid = msg.get_srcSystem()
+    compid = msg.get_srcComponent()
+    if type(sysid) is not int or not 1 <= sysid <= 255:
+        sysid = _src(msg, "get_srcSystem")
+    if type(compid) is not int or not 1 <= compid <= 255:
+        compid = _src(msg, "get_srcComponent")
+    return sysid, compid
+
+
+def _fast_heartbeat(msg: Any) -> Heartbeat | None:
+    mav_type, autopilot, base_mode = msg.type, msg.autopilot, msg.base_mode
+    custom_mode, status = msg.custom_mode, msg.system_status
+    if not (
+        type(mav_type) is int
+        and type(autopilot) is int
+        and type(base_mode) is int
+        and type(custom_mode) is int
+        and type(status) is int
+        and 0 <= mav_type <= UINT8_MAX
+        and 0 <= autopilot <= UINT8_MAX
+        and 0 <= base_mode <= UINT8_MAX
+        and 0 <= custom_mode <= UINT32_MAX
+        and 0 <= status <= MAV_STATE_MAX
+    ):
+        return None
+    sysid, compid = _fast_src(msg)
+    return Heartbeat(
+        sysid,
+        compid,
+        classify_component(compid, mav_type, autopilot),
+        mav_type,
+        autopilot,
+        base_mode,
+        custom_mode,
+        status,
+        bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+        mode_name(autopilot, mav_type, custom_mode),
+    )
+
+
+def _fast_sys_status(msg: Any) -> SysStatus | None:
+    present = msg.onboard_control_sensors_present
+    enabled = msg.onboard_control_sensors_enabled
+    health = msg.onboard_control_sensors_health
+    present_ext = msg.onboard_control_sensors_present_extended
+    enabled_ext = msg.onboard_control_sensors_enabled_extended
+    health_ext = msg.onboard_control_sensors_health_extended
+    mv, ca, rem = msg.voltage_battery, msg.current_battery, msg.battery_remaining
+    if not (
+        type(present) is int
+        and type(enabled) is int
+        and type(health) is int
+        and type(present_ext) is int
+        and type(enabled_ext) is int
+        and type(health_ext) is int
+        and type(mv) is int
+        and type(ca) is int
+        and type(rem) is int
+        and 0 <= present <= UINT32_MAX
+        and 0 <= enabled <= UINT32_MAX
+        and 0 <= health <= UINT32_MAX
+        and 0 <= present_ext <= UINT32_MAX
+        and 0 <= enabled_ext <= UINT32_MAX
+        and 0 <= health_ext <= UINT32_MAX
+        and 0 <= mv <= UINT16_MAX
+        and INT16[0] <= ca <= INT16[1]
+        and -1 <= rem <= 100
+    ):
+        return None
+    sysid, compid = _fast_src(msg)
+    return SysStatus(
+        sysid,
+        compid,
+        present,
+        enabled,
+        health,
+        present_ext,
+        enabled_ext,
+        health_ext,
+        None if mv == UINT16_MAX else mv / 1000.0,
+        None if ca == -1 else ca / 100.0,
+        None if rem == -1 else rem / 100.0,
+    )
+
+
+def _fast_cells(value: Any, absent0: bool) -> list[float] | None:
+    if type(value) is not list:
+        return None
+    out: list[float] = []
+    for item in value[:16]:
+        if type(item) is not int or not 0 <= item <= UINT16_MAX:
+            return None
+        if item == UINT16_MAX or (absent0 and item == 0):
+            continue
+        out.append(item / 1000.0)
+    return out
+
+
+def _fast_battery_status(msg: Any) -> BatteryStatus | None:
+    bid, ca, consumed, energy = msg.id, msg.current_battery, msg.current_consumed, msg.energy_consumed
+    rem, temp, t_rem = msg.battery_remaining, msg.temperature, msg.time_remaining
+    charge, mode, faults = msg.charge_state, msg.mode, msg.fault_bitmask
+    if not (
+        type(bid) is int
+        and type(ca) is int
+        and type(consumed) is int
+        and type(energy) is int
+        and type(rem) is int
+        and type(temp) is int
+        and type(t_rem) is int
+        and type(charge) is int
+        and type(mode) is int
+        and type(faults) is int
+        and 0 <= bid <= UINT8_MAX
+        and INT16[0] <= ca <= INT16[1]
+        and (consumed == -1 or 0 <= consumed <= INT32[1])
+        and (energy == -1 or 0 <= energy <= INT32[1])
+        and -1 <= rem <= 100
+        and INT16[0] <= temp <= INT16[1]
+        and 0 <= t_rem <= INT32[1]
+        and 0 <= charge <= _apm.MAV_BATTERY_CHARGE_STATE_CHARGING
+        and 0 <= mode <= UINT8_MAX
+        and 0 <= faults <= UINT32_MAX
+    ):
+        return None
+    cells = _fast_cells(msg.voltages, False)
+    if cells is None:
+        return None
+    ext = msg.voltages_ext
+    if ext is not None:
+        more = _fast_cells(ext, True)
+        if more is None:
+            return None
+        cells += more
+    sysid, compid = _fast_src(msg)
+    return BatteryStatus(
+        sysid,
+        compid,
+        bid,
+        sum(cells) if cells else None,
+        tuple(cells),
+        None if ca == -1 else ca / 100.0,
+        None if consumed == -1 else float(consumed),
+        None if energy == -1 else energy * 100.0,
+        None if rem == -1 else rem / 100.0,
+        None if temp == INT16[1] else temp / 100.0,
+        None if t_rem == 0 else float(t_rem),
+        None if charge == _apm.MAV_BATTERY_CHARGE_STATE_UNDEFINED else charge,
+        mode,
+        faults,
+    )
+
+
+def _fast_global_position(msg: Any) -> GlobalPosition | None:
+    tb, lat_i, lon_i, alt, rel = msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.relative_alt
+    vx, vy, vz, hdg = msg.vx, msg.vy, msg.vz, msg.hdg
+    if not (
+        type(tb) is int
+        and type(lat_i) is int
+        and type(lon_i) is int
+        and type(alt) is int
+        and type(rel) is int
+        and type(vx) is int
+        and type(vy) is int
+        and type(vz) is int
+        and type(hdg) is int
+        and 0 <= tb <= UINT32_MAX
+        and -900_000_000 <= lat_i <= 900_000_000
+        and -1_800_000_000 <= lon_i <= 1_800_000_000
+        and INT32[0] <= alt <= INT32[1]
+        and INT32[0] <= rel <= INT32[1]
+        and INT16[0] <= vx <= INT16[1]
+        and INT16[0] <= vy <= INT16[1]
+        and INT16[0] <= vz <= INT16[1]
+        and (0 <= hdg <= 35999 or hdg == UINT16_MAX)
+    ):
+        return None
+    sysid, compid = _fast_src(msg)
+    fix = not (lat_i == 0 and lon_i == 0)
+    return GlobalPosition(
+        sysid,
+        compid,
+        tb / 1000.0,
+        lat_i / 1e7 if fix else None,
+        lon_i / 1e7 if fix else None,
+        alt / 1000.0,
+        rel / 1000.0,
+        vx / 100.0,
+        vy / 100.0,
+        vz / 100.0,
+        None if hdg == UINT16_MAX else hdg / 100.0,
+    )
+
+
+def _fast_extended_sys_state(msg: Any) -> ExtendedSysState | None:
+    ls = msg.landed_state
+    if type(ls) is not int or not 0 <= ls <= _apm.MAV_LANDED_STATE_LANDING:
+        return None
+    sysid, compid = _fast_src(msg)
+    return ExtendedSysState(sysid, compid, None if ls == _apm.MAV_LANDED_STATE_UNDEFINED else ls)
+
+
+_FAST: dict[type, tuple[str, Callable[[Any], Reading | None]]] = {
+    _apm.MAVLink_heartbeat_message: ("HEARTBEAT", _fast_heartbeat),
+    _apm.MAVLink_sys_status_message: ("SYS_STATUS", _fast_sys_status),
+    _apm.MAVLink_battery_status_message: ("BATTERY_STATUS", _fast_battery_status),
+    _apm.MAVLink_global_position_int_message: ("GLOBAL_POSITION_INT", _fast_global_position),
+    _apm.MAVLink_extended_sys_state_message: ("EXTENDED_SYS_STATE", _fast_extended_sys_state),
+}
+
+
 def parse(msg: Any, msg_type: str | None = None) -> Reading | None:
     """Parse any supported message by its type name (msg.get_type(), or msg_type); None if unsupported."""
     name = msg_type
@@ -495,5 +716,13 @@ def parse(msg: Any, msg_type: str | None = None) -> Reading | None:
             name = fn() if callable(fn) else getattr(msg, "msgname", None)
         except Exception:
             return None
+    fast = _FAST.get(type(msg))
+    if fast is not None and fast[0] == name:
+        try:
+            reading = fast[1](msg)
+        except Exception:  # e.g. a field deleted off the message: the generic parser says what is wrong
+            reading = None
+        if reading is not None:
+            return reading
     parser = PARSERS.get(name) if isinstance(name, str) else None
     return parser(msg) if parser is not None else None
