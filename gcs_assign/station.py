@@ -37,6 +37,7 @@ RETRY_BACKOFF_S = 3.0  # wait before retrying a failed mission upload / command 
 MAX_TASK_ATTEMPTS = 5  # then report the task failed and let the next decision re-plan
 IDLE_GRACE_S = 3.0  # wall seconds a started sweep may sit disarmed before it is launched again
 VEHICLE_LOG_INTERVAL_S = 0.5  # wall seconds between per-vehicle run-log samples
+LINK_LOG_INTERVAL_S = 1.0  # wall seconds between link-counter samples in the run log
 FULL_DETECT_INTERVAL_S = 1.0  # wall seconds between event-detection passes over every vehicle
 
 
@@ -119,6 +120,7 @@ class Station:
         self._pending: list[str] = []
         self._dirty: set[int] = set()  # vehicles heard from since the last event detection
         self._full_detect_at = -math.inf
+        self._link_logged = -math.inf
         self._first_decision_done = False
         self.link.accept = self._accept
         self._resumed = False
@@ -225,7 +227,12 @@ class Station:
                 "sim_time": self.sim_time,
                 "vehicles": vehicles,
                 "uploads": dict(self.uploads),
-                "link": {"received": stats.get("received", 0), "rejected": dict(stats.get("rejected", {}))},
+                "link": {
+                    "received": stats.get("received", 0),
+                    "rejected": dict(stats.get("rejected", {})),
+                    "pinning": self.link.pin_stats(),
+                    "alarm": self.link.pin_stats()["alarm"],
+                },
             }
 
     # ------------------------------------------------------------------ main loop
@@ -577,6 +584,10 @@ class Station:
         if self.runlog is None:
             return
         self.runlog.set_time(self.sim_time)
+        if now - self._link_logged >= LINK_LOG_INTERVAL_S:
+            self._link_logged = now
+            stats = self.link.stats()
+            self.runlog.log_link({"received": stats.get("received", 0), "rejected": stats.get("rejected", {})})
         for s in self.vehicles.values():
             if now - s.last_logged < VEHICLE_LOG_INTERVAL_S:
                 continue

@@ -64,6 +64,9 @@ def test_case1_normal_all_goals_and_rrd(tmp_path, policies_cache) -> None:
     assert sorted(g["goal"] for g in s["goals_achieved"]) == [1, 2, 3]
     assert {v["sysid"] if isinstance(v, dict) else v for v in s["vehicles"]} >= {1, 2}
     assert s["sim_seconds"] > 100
+    # link counters are in the recording too (last sample within a second of the end)
+    assert 0 < s["link"]["received"] <= st.link.stats()["received"]
+    assert set(s["link"]["rejected"]) >= {"unsigned", "bad_signature", "unknown_sysid", "malformed"}
 
 
 def test_case2_faulty_uav_serviced_before_any_goal(tmp_path, policies_cache) -> None:
