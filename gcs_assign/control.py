@@ -24,6 +24,8 @@ from types import TracebackType
 from typing import Any, Self
 from urllib.parse import urlsplit
 
+from gcs_assign.goals import PRIORITY_NAMES, PRIORITY_VALUES, parse_priority
+
 __all__ = [
     "MAX_BODY_BYTES",
     "PRIORITY_NAMES",
@@ -49,8 +51,6 @@ MAX_CONNECTIONS = 32
 REQUEST_TIMEOUT_S = 5.0
 DRAIN_LIMIT = 1024 * 1024
 RUNTIME_FILE = "control.json"
-PRIORITY_VALUES = {"none": 0, "low": 1, "high": 2}
-PRIORITY_NAMES = {v: k for k, v in PRIORITY_VALUES.items()}
 REJECT_COUNTERS = ("unsigned", "bad_signature", "unknown_sysid", "malformed")
 VEHICLE_FIELDS = ("soc", "range_flags", "fault_index", "available", "region", "assignment", "last_heartbeat_age_s")
 
@@ -65,21 +65,6 @@ class ControlError(Exception):
     def __init__(self, message: str, status: int | None = None) -> None:
         super().__init__(message)
         self.status = status
-
-
-def parse_priority(value: Any) -> int:
-    """Return 0/1/2 for "none"/"low"/"high" (any case) or the integers 0, 1, 2; ValueError otherwise."""
-    if isinstance(value, bool):
-        raise ValueError(f"bad priority {value!r}: expected none, low, high or 0, 1, 2")
-    if isinstance(value, int) and value in PRIORITY_NAMES:
-        return value
-    if isinstance(value, str):
-        text = value.strip().lower()
-        if text in PRIORITY_VALUES:
-            return PRIORITY_VALUES[text]
-        if text in ("0", "1", "2"):
-            return int(text)
-    raise ValueError(f"bad priority {value!r}: expected none, low, high or 0, 1, 2")
 
 
 def _jsonable(value: Any) -> Any:

@@ -9,14 +9,16 @@ PRIORITY_VALUES = {v: k for k, v in PRIORITY_NAMES.items()}
 
 
 def parse_priority(value: object) -> int:
-    """Turn 'none'|'low'|'high' or 0|1|2 into the priority value of eq. 13; ValueError otherwise."""
-    if isinstance(value, bool):
-        raise ValueError(f"priority must be none, low or high (got {value!r})")
-    if isinstance(value, int) and value in PRIORITY_NAMES:
+    """Turn 'none'|'low'|'high' (any case), 0|1|2 or '0'|'1'|'2' into the priority of eq. 13; ValueError otherwise."""
+    if isinstance(value, int) and not isinstance(value, bool) and value in PRIORITY_NAMES:
         return value
-    if isinstance(value, str) and value.strip().lower() in PRIORITY_VALUES:
-        return PRIORITY_VALUES[value.strip().lower()]
-    raise ValueError(f"priority must be none, low or high (got {value!r})")
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text in PRIORITY_VALUES:
+            return PRIORITY_VALUES[text]
+        if text in ("0", "1", "2"):
+            return int(text)
+    raise ValueError(f"bad priority {value!r}: expected none, low, high or 0, 1, 2")
 
 
 @dataclass
