@@ -14,6 +14,7 @@ import os
 import socket
 import time
 from collections.abc import Callable, Iterable
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -41,6 +42,8 @@ DEFAULT_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191: beside QGC (255/19
 HEARTBEAT_INTERVAL_S = 1.0
 UDP_MAX = 65535
 _HEADER_MIN = mavlink.HEADER_LEN_V1 + 2  # the parser's idle expected_length
+_V1_MARKER = bytes([mavlink.PROTOCOL_MARKER_V1])
+_IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 SIGNED_REPIN_HOLD_S = 2.0  # a verified newcomer re-pins only if the pinned address sent no verified frame this long
 SYNC_PEER_S = 10.0  # how long heartbeats go to an address whose signed frames were too far behind our clock
 MAX_SYNC_PEERS = 16
@@ -103,6 +106,22 @@ class LinkEvent:
     addr: Addr | None
     pinned_addr: Addr | None
     detail: str
+
+
+def _slot_constructor(cls: type) -> Callable[..., Any]:
+    """A positional constructor for a frozen slots dataclass without defaults used or __post_init__: it sets each
+    slot through its descriptor, which is what the generated __init__ does through object.__setattr__, at about
+    a third of the cost. Same class, same fields, same values: equality, repr and immutability are unchanged."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
+    ns.update({f"_set{i}": cls.__dict__[n].__set__ for i, n in enumerate(names)})
+    body = "".join(f"    _set{i}(o, {n})\n" for i, n in enumerate(names))
+    exec(f"def make({', '.join(names)}):\n    o = _new(_cls)\n{body}    return o\n", ns)  # noqa: S102
+    return ns["make"]
+
+
+_new_received = _slot_constructor(Received)
+_new_frame_info = _slot_constructor(FrameInfo)
 
 
 AcceptHook = Callable[[FrameInfo], "bool | str"]
@@ -634,7 +653,8 @@ class Link:
 
     def _feed(self, data: bytes, addr: Addr, now: float) -> None:
         self.counters["bytes_in"] += len(data)
-        parser = self._parser_for(addr)
+        stream = self.transport.stream
+        parser = self._parser_for(addr) if stream else self._datagram_parser
         chunk = data
         while True:
             before = parser.buf_len() + len(chunk)
@@ -651,7 +671,11 @@ class Link:
             if m is None:
                 break
             self._frame(m, addr, now)
-        if not self.transport.stream and _reset_parser(parser) > 0:
+            if parser.buf_index == len(parser.buf):
+                break  # nothing left: parse_char(b"") would return None and change nothing
+        # A datagram left nothing in the parser in the common case: then parse_char has already emptied the buffer
+        # and only expected_length differs from a reset, which the next datagram's header overwrites before use.
+        if not stream and len(parser.buf) != parser.buf_index and _reset_parser(parser) > 0:
             self._reject("malformed")  # truncated frame at the end of a datagram
 
     def _frame(self, m: Any, addr: Addr, now: float) -> None:
@@ -760,21 +784,22 @@ class Link:
         if self.accept is not None:
             if raw is None:
                 raw = bytes(m.get_msgbuf())
-            info = FrameInfo(
-                sysid=sysid,
-                compid=compid,
-                msgid=m.get_msgId(),
-                msg=m,
-                addr=addr,
-                time=now,
-                raw=raw,
-                mavlink_version=1 if raw[:1] == bytes([mavlink.PROTOCOL_MARKER_V1]) else 2,
-                signed=bool(hdr.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED),
-                pinned_addr=pinned,
-                verified=verified,
+            # FrameInfo(sysid, compid, msgid, msg, addr, time, raw, mavlink_version, signed, pinned_addr, verified)
+            info = _new_frame_info(
+                sysid,
+                compid,
+                m.get_msgId(),
+                m,
+                addr,
+                now,
+                raw,
+                1 if raw[:1] == _V1_MARKER else 2,
+                bool(hdr.incompat_flags & _IFLAG_SIGNED),
+                pinned,
+                verified,
             )
             verdict = self.accept(info)
-            if isinstance(verdict, str) or not verdict:
+            if verdict is not True and (isinstance(verdict, str) or not verdict):
                 self._reject(verdict if isinstance(verdict, str) and verdict else "filtered")
                 return
             pinned = self._pinned.get(sysid)  # the hook may have re-pinned
@@ -813,7 +838,7 @@ class Link:
             if verified:
                 self._verified_at[sysid] = now
         self.counters["received"] += 1
-        self._pending.append(Received(sysid, compid, m, addr, now, verified))
+        self._pending.append(_new_received(sysid, compid, m, addr, now, verified))
 
     def poll(self, max_msgs: int = 1000) -> list[Received]:
         """Read whatever is pending (never blocks) and return up to max_msgs accepted frames.
