@@ -14,7 +14,6 @@ import os
 import socket
 import time
 from collections.abc import Callable, Iterable
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -33,6 +32,7 @@ from gcs_assign.signing import (
     SigningConfig,
     Verifier,
 )
+from gcs_assign.telemetry import slot_constructor
 
 Addr = tuple[str, int] | str
 """A peer address: (host, port) for UDP and TCP-server peers, a URL-like string for single-peer streams."""
@@ -108,20 +108,9 @@ class LinkEvent:
     detail: str
 
 
-def _slot_constructor(cls: type) -> Callable[..., Any]:
-    """A positional constructor for a frozen slots dataclass without defaults used or __post_init__: it sets each
-    slot through its descriptor, which is what the generated __init__ does through object.__setattr__, at about
-    a third of the cost. Same class, same fields, same values: equality, repr and immutability are unchanged."""
-    names = [f.name for f in dataclasses.fields(cls)]
-    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
-    ns.update({f"_set{i}": cls.__dict__[n].__set__ for i, n in enumerate(names)})
-    body = "".join(f"    _set{i}(o, {n})\n" for i, n in enumerate(names))
-    exec(f"def make({', '.join(names)}):\n    o = _new(_cls)\n{body}    return o\n", ns)  # noqa: S102
-    return ns["make"]
-
-
-_new_received = _slot_constructor(Received)
-_new_frame_info = _slot_constructor(FrameInfo)
+# the same frozen dataclasses, built by setting their slots directly (see telemetry.slot_constructor)
+_new_received = slot_constructor(Received)
+_new_frame_info = slot_constructor(FrameInfo)
 
 
 AcceptHook = Callable[[FrameInfo], "bool | str"]

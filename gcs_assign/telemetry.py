@@ -9,6 +9,7 @@ m/s, degrees, fractions 0..1. The mappings are listed in docs/estimation.md.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -154,6 +155,28 @@ class ExtendedSysState:
 
 
 Reading = Heartbeat | SysStatus | BatteryStatus | GlobalPosition | ExtendedSysState
+
+
+def slot_constructor(cls: type) -> Callable[..., Any]:
+    """A positional constructor (every field, in order) for a frozen slots dataclass without __post_init__: it
+    sets each slot through its descriptor, which is what the generated __init__ does through object.__setattr__,
+    at about a third of the cost. Same class, same values: equality, repr and immutability are unchanged."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    if hasattr(cls, "__post_init__") or list(getattr(cls, "__slots__", ())) != names:
+        raise TypeError(f"{cls.__name__}: not a plain slots dataclass")
+    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
+    ns.update({f"_set{i}": cls.__dict__[n].__set__ for i, n in enumerate(names)})
+    body = "".join(f"    _set{i}(o, {n})\n" for i, n in enumerate(names))
+    exec(f"def make({', '.join(names)}):\n    o = _new(_cls)\n{body}    return o\n", ns)
+    return ns["make"]
+
+
+_new_heartbeat = slot_constructor(Heartbeat)
+_new_sys_status = slot_constructor(SysStatus)
+_new_battery_status = slot_constructor(BatteryStatus)
+_new_global_position = slot_constructor(GlobalPosition)
+_new_extended_sys_state = slot_constructor(ExtendedSysState)
+_NO_ISSUES: tuple[str, ...] = ()
 
 
 class _Fields:
@@ -522,7 +545,7 @@ def _fast_heartbeat(msg: Any) -> Heartbeat | None:
     ):
         return None
     sysid, compid = _fast_src(msg)
-    return Heartbeat(
+    return _new_heartbeat(
         sysid,
         compid,
         classify_component(compid, mav_type, autopilot),
@@ -533,6 +556,7 @@ def _fast_heartbeat(msg: Any) -> Heartbeat | None:
         status,
         bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
         mode_name(autopilot, mav_type, custom_mode),
+        _NO_ISSUES,
     )
 
 
@@ -566,7 +590,7 @@ def _fast_sys_status(msg: Any) -> SysStatus | None:
     ):
         return None
     sysid, compid = _fast_src(msg)
-    return SysStatus(
+    return _new_sys_status(
         sysid,
         compid,
         present,
@@ -578,6 +602,7 @@ def _fast_sys_status(msg: Any) -> SysStatus | None:
         None if mv == UINT16_MAX else mv / 1000.0,
         None if ca == -1 else ca / 100.0,
         None if rem == -1 else rem / 100.0,
+        _NO_ISSUES,
     )
 
 
@@ -631,7 +656,7 @@ def _fast_battery_status(msg: Any) -> BatteryStatus | None:
             return None
         cells += more
     sysid, compid = _fast_src(msg)
-    return BatteryStatus(
+    return _new_battery_status(
         sysid,
         compid,
         bid,
@@ -646,6 +671,7 @@ def _fast_battery_status(msg: Any) -> BatteryStatus | None:
         None if charge == _apm.MAV_BATTERY_CHARGE_STATE_UNDEFINED else charge,
         mode,
         faults,
+        _NO_ISSUES,
     )
 
 
@@ -675,7 +701,7 @@ def _fast_global_position(msg: Any) -> GlobalPosition | None:
         return None
     sysid, compid = _fast_src(msg)
     fix = not (lat_i == 0 and lon_i == 0)
-    return GlobalPosition(
+    return _new_global_position(
         sysid,
         compid,
         tb / 1000.0,
@@ -687,6 +713,7 @@ def _fast_global_position(msg: Any) -> GlobalPosition | None:
         vy / 100.0,
         vz / 100.0,
         None if hdg == UINT16_MAX else hdg / 100.0,
+        _NO_ISSUES,
     )
 
 
@@ -695,7 +722,7 @@ def _fast_extended_sys_state(msg: Any) -> ExtendedSysState | None:
     if type(ls) is not int or not 0 <= ls <= _apm.MAV_LANDED_STATE_LANDING:
         return None
     sysid, compid = _fast_src(msg)
-    return ExtendedSysState(sysid, compid, None if ls == _apm.MAV_LANDED_STATE_UNDEFINED else ls)
+    return _new_extended_sys_state(sysid, compid, None if ls == _apm.MAV_LANDED_STATE_UNDEFINED else ls, _NO_ISSUES)
 
 
 _FAST: dict[type, tuple[str, Callable[[Any], Reading | None]]] = {
