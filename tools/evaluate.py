@@ -368,20 +368,29 @@ def station_policy(policy: Any) -> Iterator[None]:
 BATTERY_RE = re.compile(r"^uav(\d+): Battery \d+ is (low|critical)")
 
 
+EPOCH_S = 25.0  # one decision epoch in simulated seconds: a 250 m cell at 10 m/s (docs/mavlink.md section 13)
+
+
 def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
-    """Metrics of one finished station run (definitions in docs/evaluation.md, 'MAVLink')."""
+    """Metrics of one finished station run (definitions in docs/evaluation.md, 'MAVLink').
+
+    The eq. 21 cost of each decision's central state holds until the next decision (the last one until the
+    run ends) and is discounted in simulated time, gamma^(t / EPOCH_S): the station's epochs are events, so
+    a per-decision discount would reward policies that cause more decisions."""
     from gcs_assign.decide import commitment_of
 
     m = ref.model
-    gamma = m.gamma
+    lg = -math.log(m.gamma)
     cost = 0.0
     faulty = severe = 0
     t_high = None
     prev = (0,) * m.z
-    for e, (d, t) in enumerate(zip(st.decisions, st.decision_sim, strict=True)):
+    times = [*st.decision_sim, max(st.sim_time, st.decision_sim[-1] if st.decision_sim else 0.0)]
+    t0 = times[0] if st.decision_sim else 0.0
+    for e, d in enumerate(st.decisions):
         eff = [a if u.available else 0 for a, u in zip(d.assignment, d.uavs, strict=True)]
         if t_high is None and 2 not in d.goals:
-            t_high = t
+            t_high = times[e]
         j_cost = sum(m.central.zeta[j] * g * math.exp(g) for j, g in enumerate(d.goals))
         for i, u in enumerate(d.uavs):
             c = commitment_of(prev, d.goals, i)
@@ -392,7 +401,8 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
             if u.available and eff[i] > 0 and u.fault != 1:
                 faulty += 1
                 severe += int(phi == 2)
-        cost += gamma**e * j_cost
+        a, b = (times[e] - t0) / EPOCH_S, (times[e + 1] - t0) / EPOCH_S
+        cost += j_cost * (math.exp(-lg * a) - math.exp(-lg * b)) / lg
         prev = tuple(eff)
     if t_high is None and 2 not in st.goals.priorities:
         t_high = st.sim_time
@@ -400,7 +410,7 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
     lost = sum(1 for ev in st.events if "vehicle lost" in ev["text"])
     return {
         "cost": cost,
-        "t_high_s": t_high if t_high is not None else math.nan,
+        "t_high_s": t_high - t0 if t_high is not None else math.nan,
         "done": float(st.all_goals_achieved()),
         "faulty": float(faulty),
         "severe": float(severe),
@@ -458,7 +468,16 @@ def mavlink_section(res: dict[str, list[dict[str, float]]], episodes: int, speed
         "the station through `policies.baselines.StationPolicy` (the station's policy look-up interface). A run "
         "ends one decision after all goals are achieved, or at 2,400 s simulated / the wall bound.",
         "",
-        "| policy | discounted cost (eq. 21, per decision) | sim s to all high goals | all goals achieved | "
+        "Metrics: *discounted cost* - the eq. 21 cost of each decision's central state (true goals, the "
+        "station's fault index and availability, the MDP's preference from the decision's level-1 inputs, the "
+        "assignment the station applied) held until the next decision and discounted in simulated time, "
+        f"gamma^(t / {EPOCH_S:g} s) (one epoch = a 250 m cell at 10 m/s); integrated over each run, so a run cut "
+        "at the bound is under-counted. *Sim s to all high goals*: from the first decision to the first one with "
+        "no high goal. *Faulty UAV given a goal*: decisions that leave an available UAV with fault index > 1 on "
+        "a goal. *Battery failsafes*: the mock's 'Battery 1 is low' (SOC <= 20 %, RTL) and 'is critical' "
+        "(<= 10 %, LAND) messages, each a depletion; *vehicles lost*: SOC 0.",
+        "",
+        "| policy | discounted cost (eq. 21, in time) | sim s to all high goals | all goals achieved | "
         "faulty UAV given a goal (severe) | battery failsafes | vehicles lost | decisions |",
         "|---|---|---|---|---|---|---|---|",
     ]
