@@ -217,7 +217,7 @@ def plot_main(results: dict[str, Result], path: Path) -> None:
                 means, errs = zip(*(ci(res.metrics[n][case][key]) for n in names), strict=True)
                 ax.bar(x + (c_i - 1) * width, means, width, yerr=errs, capsize=2, label=f"case {case}")
                 ax.set_title(f"{title}\n({label})", fontsize=9)
-                ax.set_xticks(x, [n.replace("MDP ", "MDP\n") for n in names], fontsize=8)
+                ax.set_xticks(x, [n.replace("MDP ", "").replace("-blind", "-\nblind") for n in names], fontsize=8)
                 ax.grid(axis="y", alpha=0.3)
         axes[r, 0].legend(fontsize=8)
     fig.tight_layout()
