@@ -210,6 +210,6 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad.write_text('base = "tiny"\nk = 9\n')
     assert main(["solve", "--model", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "'k'" in capsys.readouterr().err
-    assert main(["policy", "trends"]) == 2
-    assert "issue #7" in capsys.readouterr().err
+    assert main(["policy", "trends", "--policies", str(tmp_path)]) == 2
+    assert "manifest.json" in capsys.readouterr().err
     assert main(["policy"]) == 2

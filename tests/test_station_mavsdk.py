@@ -40,7 +40,8 @@ async def _watch(port: int, stop: threading.Event, seen: dict[int, list[list[tup
                 except Exception:  # a transfer that collides with the station's upload: try again later
                     continue
                 got = [(i.seq, i.frame, i.command, round(i.param1, 3), i.x, i.y, round(i.z, 2)) for i in items]
-                if got and (not seen.get(sysid) or seen[sysid][-1] != got):
+                # a vehicle with no mission reports only its home (seq 0)
+                if len(got) > 1 and (not seen.get(sysid) or seen[sysid][-1] != got):
                     seen.setdefault(sysid, []).append(got)
             await asyncio.sleep(0.3)
 
