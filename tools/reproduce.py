@@ -333,6 +333,20 @@ def seq_section(seqs: dict[int, dict[str, Any]], n_seeds: int) -> list[str]:
     return rows
 
 
+SIMULATOR = [
+    "How the model-level loop keeps the two levels consistent (policies/simulate.py): the simulated world holds "
+    "the goals G and, per UAV i, the fault index f_i, range flags r_i, region l_i, commitment c_i, availability "
+    "d_i and, while away, the reason (serv or charge). Level 1 of UAV i sees (f_i, r_i, G, l_i, c_i) (eq. 13); "
+    "its preference is the best of its bids. The central state (eq. 19) is G, the previous assignment, the fault "
+    "classes of f_i (healthy 1, partial 2..4, severe 5..18), the preferences (for a UAV that is away: the reason "
+    "it left, which the central model freezes) and d_i. The next state follows the model: a UAV given goal j "
+    "flies there and achieves an open goal with 0.9 / 0.2 / 0 by class if r_{j,i} = 1 (eq. 17), stays committed "
+    "while the goal is open; an unassigned UAV that prefers serv or charge leaves for the base and is back with "
+    "return_prob, repaired (f = 1) or charged (all r = 1); every other available UAV's fault follows the 18 x 18 "
+    "matrix, whose class aggregate is the central chain; goals not achieved follow the priority chain.",
+]
+
+
 def figures(pol: Policies, seqs: dict[int, dict[str, Any]], img: Path) -> list[str]:
     """Most likely runs drawn as the paper's Figures 7-12; returns the markdown lines."""
     img.mkdir(parents=True, exist_ok=True)
@@ -377,6 +391,8 @@ def build(pol: Policies, n_seeds: int, img: Path) -> str:
         *table5(tr),
         "",
         "## Section 4.2: sample trajectories",
+        "",
+        *SIMULATOR,
         "",
         *seq_section(seqs, n_seeds),
         "",
