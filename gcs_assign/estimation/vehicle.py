@@ -19,7 +19,15 @@ from gcs_assign.estimation.range import range_m, range_model
 from gcs_assign.estimation.soc import SocFilter
 from gcs_assign.geo import distance_to_polygon
 from gcs_assign.mission import Mission, Vehicle
-from gcs_assign.telemetry import BatteryStatus, ExtendedSysState, GlobalPosition, Heartbeat, Reading, SysStatus
+from gcs_assign.telemetry import (
+    BatteryStatus,
+    ExtendedSysState,
+    GlobalPosition,
+    Heartbeat,
+    Reading,
+    SysStatus,
+    slot_constructor,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +57,9 @@ class EstimateSnapshot:
     def key(self) -> tuple[int | None, tuple[int, ...], int | None, bool]:
         """(region, range_flags, fault_index, available): a change here is a decision event."""
         return self.region, self.range_flags, self.fault_index, self.available
+
+
+_new_snapshot = slot_constructor(EstimateSnapshot)  # the same dataclass, built by setting its slots directly
 
 
 class VehicleEstimate:
@@ -89,6 +100,7 @@ class VehicleEstimate:
         self.camera_status: int | None = None
         # faults
         self.classification: Classification | None = None
+        self._masks: tuple | None = None  # (fault_map, masks...) that `classification` was made from
         # battery
         self.charging = False
         # position
@@ -121,14 +133,14 @@ class VehicleEstimate:
         self.issues += len(reading.issues)
         if vehicle_s is not None and math.isfinite(vehicle_s):
             self._vehicle_clock(vehicle_s)
-        if isinstance(reading, Heartbeat):
+        if isinstance(reading, GlobalPosition):  # the most frequent reading first (the types are disjoint)
+            self._position(reading)
+        elif isinstance(reading, Heartbeat):
             self._heartbeat(reading, wall_s)
         elif isinstance(reading, SysStatus):
             self._sys_status(reading, wall_s)
         elif isinstance(reading, BatteryStatus):
             self._battery(reading, wall_s)
-        elif isinstance(reading, GlobalPosition):
-            self._position(reading)
         elif isinstance(reading, ExtendedSysState) and reading.on_ground is not None:
             self._on_ground = reading.on_ground
 
@@ -164,9 +176,12 @@ class VehicleEstimate:
 
     def _sys_status(self, s: SysStatus, wall_s: float) -> None:
         if s.masks_valid:
-            self.classification = self.fault_map.classify_bits(
-                s.present, s.enabled, s.health, s.present_ext, s.enabled_ext, s.health_ext
-            )
+            masks = (self.fault_map, s.present, s.enabled, s.health, s.present_ext, s.enabled_ext, s.health_ext)
+            key = self._masks
+            # a pure function of the (immutable) map and the masks: reuse it while both are unchanged
+            if key is None or key[0] is not masks[0] or key[1:] != masks[1:]:
+                self.classification = self.fault_map.classify_bits(*masks[1:])  # type: ignore[arg-type]
+                self._masks = masks
         self.soc_filter.update_sys_status(s, self._soc_time(wall_s))
 
     def _battery(self, b: BatteryStatus, wall_s: float) -> None:
@@ -293,25 +308,32 @@ class VehicleEstimate:
     def snapshot(self, now_wall: float) -> EstimateSnapshot:
         """The current estimate at station time now_wall."""
         reason = self.unavailable_reason(now_wall)
-        return EstimateSnapshot(
-            sysid=self.sysid,
-            index=self.vehicle.index,
-            soc=self.soc,
-            range_flags=self.range_flags(),
-            fault_index=self.fault_index(now_wall),
-            available=reason is None,
-            unavailable_reason=reason,
-            region=self._region,
-            region_inside=self._region_inside,
-            position=self.position,
-            position_en=self.position_en,
-            mode=self.mode,
-            armed=self.armed,
-            landed=self.landed,
-            charging=self.charging,
-            camera_ok=self.camera_ok(now_wall),
-            heartbeat_age_s=self.heartbeat_age(now_wall),
-            ready=self.ready(),
+        camera_ok = self.camera_ok(now_wall)
+        cls = self.classification
+        soc = self.soc
+        position_en = self.position_en
+        last_hb = self.last_heartbeat_wall
+        # EstimateSnapshot(sysid, index, soc, range_flags, fault_index, available, unavailable_reason, region,
+        #   region_inside, position, position_en, mode, armed, landed, charging, camera_ok, heartbeat_age_s, ready)
+        return _new_snapshot(
+            self.sysid,
+            self.vehicle.index,
+            soc,
+            self.range_flags(),
+            None if cls is None else cls.index(camera_ok),
+            reason is None,
+            reason,
+            self._region,
+            self._region_inside,
+            self.position,
+            position_en,
+            self.mode,
+            self.armed,
+            self.landed,
+            self.charging,
+            camera_ok,
+            None if last_hb is None else max(0.0, now_wall - last_hb),
+            last_hb is not None and cls is not None and soc is not None and position_en is not None,
         )
 
     def changed(self, now_wall: float) -> bool:
