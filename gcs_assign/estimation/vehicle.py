@@ -114,6 +114,8 @@ class VehicleEstimate:
         # flags (with hysteresis) and change detection
         self._flags: tuple[int, ...] | None = None
         self._flags_inputs: tuple[float, float, float, bool] | None = None
+        # (r, east, north, airborne, hysteresis, margin) of the last full flag computation (see range_flags)
+        self._flags_margin: tuple[float, float, float, bool, float, float] | None = None
         self._last_key: tuple | None = None
         # counters
         self.readings = 0
@@ -274,26 +276,49 @@ class VehicleEstimate:
         return self.unavailable_reason(now_wall) is None
 
     def range_flags(self) -> tuple[int, ...]:
-        """Eq. 8 flags per goal with hysteresis: 0 -> 1 only once r >= d + flag_hysteresis_m."""
+        """Eq. 8 flags per goal with hysteresis: 0 -> 1 only once r >= d + flag_hysteresis_m.
+
+        The flags are re-evaluated once SOC or position moved beyond a small threshold. The evaluation is exact
+        but skips the route distances while no flag can change: each d_j moves by at most the distance the
+        vehicle moved (a minimum of 1-Lipschitz functions of the position), so while |r - r0| + |p - p0| stays
+        below the smallest margin left at the last full evaluation (r0 - d_j for a set flag, d_j + hysteresis -
+        r0 for a clear one, less 1e-6 m for rounding), every flag keeps its value."""
         soc, pos = self.soc, self.position_en
         k = self.mission.k
         if soc is None or pos is None:
-            self._flags, self._flags_inputs = (0,) * k, None
+            self._flags, self._flags_inputs, self._flags_margin = (0,) * k, None, None
             return self._flags
         airborne = self.landed is False
         inputs = (soc, pos[0], pos[1], airborne)
-        if self._flags is not None and self._flags_inputs is not None:
-            s0, e0, n0, a0 = self._flags_inputs
-            if a0 == airborne and abs(s0 - soc) < 5e-5 and abs(e0 - pos[0]) < 1.0 and abs(n0 - pos[1]) < 1.0:
-                return self._flags
-        r = range_m(soc, self.vehicle)
-        ds = self._range.distances_m(pos, airborne)
         prev = self._flags if self._flags is not None and self._flags_inputs is not None else None
+        if prev is not None:
+            s0, e0, n0, a0 = self._flags_inputs  # type: ignore[misc]
+            if a0 == airborne and abs(s0 - soc) < 5e-5 and abs(e0 - pos[0]) < 1.0 and abs(n0 - pos[1]) < 1.0:
+                return prev
+        r = range_m(soc, self.vehicle)
+        hysteresis = self.flag_hysteresis_m
+        mg = self._flags_margin
+        if (
+            prev is not None
+            and mg is not None
+            and mg[3] == airborne
+            and mg[4] == hysteresis
+            and abs(r - mg[0]) + math.hypot(pos[0] - mg[1], pos[1] - mg[2]) < mg[5]
+        ):
+            self._flags_inputs = inputs  # re-evaluated: the same flags
+            return prev
+        ds = self._range.distances_m(pos, airborne)
         out = []
+        margin = math.inf
         for j, d in enumerate(ds):
-            need = d if prev is None or prev[j] == 1 else d + self.flag_hysteresis_m
-            out.append(1 if r >= need else 0)
+            need = d if prev is None or prev[j] == 1 else d + hysteresis
+            flag = 1 if r >= need else 0
+            out.append(flag)
+            left = r - d if flag else d + hysteresis - r  # what the next evaluation compares (prev = this flag)
+            if left < margin:
+                margin = left
         self._flags, self._flags_inputs = tuple(out), inputs
+        self._flags_margin = (r, pos[0], pos[1], airborne, hysteresis, margin - 1e-6)
         return self._flags
 
     def ready(self) -> bool:
