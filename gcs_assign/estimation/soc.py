@@ -19,6 +19,7 @@ counter going down, resets the filter.
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -29,8 +30,6 @@ from gcs_assign.telemetry import BatteryStatus, SysStatus
 # LiPo open-circuit voltage per cell against SOC, piecewise linear between these points.
 OCV_SOC: tuple[float, ...] = (0.00, 0.05, 0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80, 0.90, 1.00)
 OCV_CELL_V: tuple[float, ...] = (3.30, 3.50, 3.60, 3.68, 3.73, 3.77, 3.81, 3.86, 3.92, 4.00, 4.09, 4.20)
-_OCV_SOC = np.asarray(OCV_SOC)
-_OCV_V = np.asarray(OCV_CELL_V)
 
 
 def _inv_1x1(s: np.ndarray) -> np.ndarray:
@@ -39,20 +38,37 @@ def _inv_1x1(s: np.ndarray) -> np.ndarray:
     return 1.0 / s
 
 
+def _interp(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
+    """numpy.interp for one point, in plain floats: the same case order and the same arithmetic
+    (slope * (x - xp[j]) + fp[j]), so the same result to the bit, at a fraction of the call overhead."""
+    x = float(x)
+    if x != x:
+        return x
+    if x < xp[0]:
+        return fp[0]
+    if x > xp[-1]:
+        return fp[-1]
+    j = bisect.bisect_right(xp, x) - 1
+    if j == len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
+
+
 def ocv_cell_v(soc: float) -> float:
     """Open-circuit voltage of one LiPo cell at this SOC (clamped to 0..1), volts."""
-    return float(np.interp(min(1.0, max(0.0, soc)), _OCV_SOC, _OCV_V))
+    return _interp(min(1.0, max(0.0, soc)), OCV_SOC, OCV_CELL_V)
 
 
 def soc_from_ocv(v_cell: float) -> float:
     """Inverse OCV curve: SOC 0..1 for an open-circuit cell voltage (clamped at 3.3 / 4.2 V)."""
-    return float(np.interp(v_cell, _OCV_V, _OCV_SOC))
+    return _interp(v_cell, OCV_CELL_V, OCV_SOC)
 
 
 def ocv_slope(soc: float) -> float:
     """dV/dSOC of the OCV curve at this SOC, volts per unit SOC (segment slope)."""
     s = min(1.0, max(0.0, soc))
-    i = int(np.searchsorted(_OCV_SOC, s, side="right")) - 1
+    i = bisect.bisect_right(OCV_SOC, s) - 1
     i = min(max(i, 0), len(OCV_SOC) - 2)
     return (OCV_CELL_V[i + 1] - OCV_CELL_V[i]) / (OCV_SOC[i + 1] - OCV_SOC[i])
 
