@@ -39,6 +39,7 @@ from policies.simulate import CASES, BatchPolicy, MdpPolicy, Trace, case_world, 
 from policies.uav import fault_classes  # noqa: E402
 
 ORDER = ("MDP", "greedy", "Hungarian", "MDP fault-blind", "MDP battery-blind")
+NOFAULT = "MDP fault-blind, solved expecting no faults"  # fault-blind inputs, level 1 and 2 solved with no faults
 ABLATION = "MDP, no range cost when healthy"  # level 1 solved with f(f, r) = 0 for f in 1..4 (docs/evaluation.md)
 Z95 = 1.959963984540054
 MAV_BEGIN, MAV_END = "<!-- mavlink:begin -->", "<!-- mavlink:end -->"
@@ -133,7 +134,15 @@ def ablation_model() -> Model:
     return model_from_dict({"base": "paper", "name": "paper-no-range-cost", "uav": {"fault_cost": [0, 200, 500]}})
 
 
-def main_table(res: Result, names: tuple[str, ...] = (*ORDER, ABLATION)) -> list[str]:
+def nofault_model() -> Model:
+    """The paper model with Pr(f' in 2..4 | f = 1) = 0: no fault ever arises from a healthy UAV."""
+    return model_from_dict({"base": "paper", "name": "paper-no-faults", "faults": {"healthy_to_partial": 0.0}})
+
+
+EXTRA = (NOFAULT, ABLATION)
+
+
+def main_table(res: Result, names: tuple[str, ...] = (*ORDER, *EXTRA)) -> list[str]:
     """The pooled comparison table (all cases)."""
     head = (
         "| policy | discounted cost (eq. 21) | Δ cost vs MDP (paired) | epochs to all high goals | censored | "
@@ -155,7 +164,7 @@ def main_table(res: Result, names: tuple[str, ...] = (*ORDER, ABLATION)) -> list
     return rows
 
 
-def case_table(res: Result, names: tuple[str, ...] = (*ORDER, ABLATION)) -> list[str]:
+def case_table(res: Result, names: tuple[str, ...] = (*ORDER, *EXTRA)) -> list[str]:
     """Per case: discounted cost and epochs to all high-priority goals."""
     head = "| policy | " + " | ".join(f"case {c}: cost / epochs to high goals" for c in CASES) + " |"
     rows = [head, "|---|" + "---|" * len(CASES)]
@@ -184,7 +193,7 @@ def findings(res: Result, label: str) -> list[str]:
     """One bullet per baseline with the paired verdict on the discounted cost."""
     base = res.pooled("MDP")
     out = []
-    for name in (*ORDER[1:], ABLATION):
+    for name in (*ORDER[1:], *EXTRA):
         if name in res.metrics:
             out.append(f"* {label}: {name} {verdict(res.pooled(name)['cost'] - base['cost'])}.")
     return out
@@ -477,25 +486,29 @@ def mavlink_section(res: dict[str, list[dict[str, float]]], episodes: int, speed
         "a goal. *Battery failsafes*: the mock's 'Battery 1 is low' (SOC <= 20 %, RTL) and 'is critical' "
         "(<= 10 %, LAND) messages, each a depletion; *vehicles lost*: SOC 0.",
         "",
-        "| policy | discounted cost (eq. 21, in time) | sim s to all high goals | all goals achieved | "
-        "faulty UAV given a goal (severe) | battery failsafes | vehicles lost | decisions |",
-        "|---|---|---|---|---|---|---|---|",
+        "| policy | discounted cost (eq. 21, in time) | Δ cost vs MDP (same case and mock seed) | sim s to all high "
+        "goals | all goals achieved | faulty UAV given a goal (severe) | battery failsafes | vehicles lost | "
+        "decisions |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    base = np.array([r["cost"] for r in res.get("MDP", [])])
     for name in ORDER:
         if name not in res or not res[name]:
             continue
         col = {k: np.array([r[k] for r in res[name]]) for k in res[name][0]}
+        delta = "-" if name == "MDP" or len(base) != len(col["cost"]) else fmt_ci(col["cost"] - base, 0)
         th = col["t_high_s"][~np.isnan(col["t_high_s"])]
         th_s = fmt_ci(th, 0) + ("" if len(th) == len(col["t_high_s"]) else f" ({len(col['t_high_s']) - len(th)} never)")
         rows.append(
-            f"| {name} | {fmt_ci(col['cost'], 0)} | {th_s} | {int(col['done'].sum())}/{len(col['done'])} | "
+            f"| {name} | {fmt_ci(col['cost'], 0)} | {delta} | {th_s} | {int(col['done'].sum())}/{len(col['done'])} | "
             f"{fmt_ci(col['faulty'], 1)} ({fmt_ci(col['severe'], 1)}) | {fmt_ci(col['depletions'], 1)} | "
             f"{int(col['lost'].sum())} | {fmt_ci(col['decisions'], 1)} |"
         )
     rows += [
         "",
         "With this few episodes the intervals are wide (the t-quantile for 4 degrees of freedom is 2.8, the table "
-        "uses 1.96): read the MAVLink rows as a check that the model-level ranking survives the real loop "
+        "uses 1.96), and the pairing is loose (the mock's random faults arrive in flight time, which differs "
+        "between policies): read the MAVLink rows as a check of the model-level ranking in the real loop "
         "(telemetry, event-based epochs, sweeps of finite duration, real battery drain), not as estimates.",
         MAV_END,
     ]
@@ -547,6 +560,8 @@ def page(res_model: Result, res_drain: Result, drain: float, grid: list[dict[str
         "* *MDP fault-blind*: the same solved policies with every UAV treated as healthy (fault 1) in both "
         "levels' inputs; the simulator applies the true faults (so it never asks for service).",
         "* *MDP battery-blind*: the same solved policies with all range flags 1 in the level-1 inputs.",
+        f"* *{NOFAULT}*: the other reading of 'solved without fault awareness': both levels solved with "
+        "`faults.healthy_to_partial = 0` (the model never expects a fault) and fed healthy inputs.",
         f"* *{ABLATION}* (ablation, not a baseline): level 1 solved with Table 2's f(f, r) set to 0 for f in "
         "1..4 (a healthy UAV pays nothing for its range flags), the central level unchanged; it isolates the "
         "effect of reading f(f, r) as printed (docs/model.md section 3).",
@@ -699,7 +714,12 @@ def interpretation(res_model: Result, res_drain: Result, grid: list[dict[str, An
             + f". Significant (CI above 0) in {len(sig)} of {len(grid)} cells"
             + (f" ({sig_s})" if sig else "")
             + ". The policy solved with the paper's probabilities, run in each variant, is within "
-            f"{mis:,.0f} of the variant's own solution: the decisions hardly depend on these probabilities."
+            f"{mis:,.0f} of the variant's own solution"
+            + (
+                ": the decisions hardly depend on these probabilities."
+                if mis < 0.02 * min(c["mdp_cost"][0] for c in grid)
+                else "."
+            )
         )
     return lines
 
@@ -755,7 +775,11 @@ def main(argv: list[str] | None = None) -> int:
             say(f"evaluate: wrote the MAVLink section of {args.out}")
             return 0
     tm = time.perf_counter()
-    pols = [*policies_for(pol), MdpPolicy(solved(ablation_model(), say), ABLATION)]
+    pols = [
+        *policies_for(pol),
+        MdpPolicy(solved(nofault_model(), say), NOFAULT, blind_faults=True),
+        MdpPolicy(solved(ablation_model(), say), ABLATION),
+    ]
     res_model = evaluate(pol, pols, args.episodes, args.epochs)
     res_drain = evaluate(pol, pols, args.episodes, args.epochs, range_loss=args.drain)
     say(f"evaluate: model-level runs {time.perf_counter() - tm:.1f} s")
