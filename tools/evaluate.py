@@ -504,7 +504,10 @@ def mavlink_section(res: dict[str, list[dict[str, float]]], episodes: int, speed
             f"{fmt_ci(col['faulty'], 1)} ({fmt_ci(col['severe'], 1)}) | {fmt_ci(col['depletions'], 1)} | "
             f"{int(col['lost'].sum())} | {fmt_ci(col['decisions'], 1)} |"
         )
+    means = sorted((float(np.mean([r["cost"] for r in res[n]])), n) for n in ORDER if res.get(n))
     rows += [
+        "",
+        "Ranking by mean discounted cost: " + " < ".join(f"{n} ({m:,.0f})" for m, n in means) + ".",
         "",
         "With this few episodes the intervals are wide (the t-quantile for 4 degrees of freedom is 2.8, the table "
         "uses 1.96), and the pairing is loose (the mock's random faults arrive in flight time, which differs "
