@@ -848,8 +848,12 @@ class Link:
             if chunk is None:
                 break
             self._feed(chunk[0], chunk[1], now)
-        n = min(max_msgs, len(self._pending))
-        return [self._pending.popleft() for _ in range(n)]
+        pending = self._pending
+        if len(pending) <= max_msgs:
+            out = list(pending)
+            pending.clear()
+            return out
+        return [pending.popleft() for _ in range(max_msgs)]
 
     # ---------------------------------------------------------------- sending
 

@@ -341,8 +341,13 @@ class Station:
                 s.task.camera_ok_throughout = False
             prev = s.last_snapshot
             s.last_snapshot = snap
-            if prev is None:
-                continue
+            if prev is None or (
+                prev.fault_index == snap.fault_index
+                and prev.range_flags == snap.range_flags
+                and prev.available == snap.available
+                and prev.region == snap.region
+            ):
+                continue  # nothing of the decision state changed (the common case)
             for name, a, b in (
                 ("fault", prev.fault_index, snap.fault_index),
                 ("range", prev.range_flags, snap.range_flags),
