@@ -15,6 +15,10 @@ Without any coulomb input (no current, no consumed) the process noise rises to
 Outliers beyond `gate_sigma` are rejected and counted; `gate_count` rejections in a row
 re-initialise from the measurement (a battery swap). Time going backwards, or the consumed
 counter going down, resets the filter.
+The two measurements of one BATTERY_STATUS are gated in sequence (the voltage against the posterior
+after battery_remaining); when both pass and the intermediate estimate needs no clamping they go into
+one filterpy update with a 2-row H and diagonal R, which is the same posterior as the two scalar
+updates in a row (up to float rounding), otherwise they are applied one after the other.
 """
 
 from __future__ import annotations
@@ -32,10 +36,20 @@ OCV_SOC: tuple[float, ...] = (0.00, 0.05, 0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.
 OCV_CELL_V: tuple[float, ...] = (3.30, 3.50, 3.60, 3.68, 3.73, 3.77, 3.81, 3.86, 3.92, 4.00, 4.09, 4.20)
 
 
-def _inv_1x1(s: np.ndarray) -> np.ndarray:
-    """Inverse of the 1x1 innovation covariance: its reciprocal, exactly what numpy.linalg.inv returns for a
-    1x1 matrix, without the LAPACK call (filterpy's `KalmanFilter.inv` hook)."""
-    return 1.0 / s
+_H2 = np.ones((2, 1))  # two direct measurements of the one state
+
+
+def _inv_small(s: np.ndarray) -> np.ndarray:
+    """Inverse of the innovation covariance (filterpy's `KalmanFilter.inv` hook) without the LAPACK call: for
+    1x1 its reciprocal, exactly what numpy.linalg.inv returns; for the 2x2 of a fused update the adjugate over
+    the determinant (S = p + diag(r) is symmetric positive definite)."""
+    if s.shape == (1, 1):
+        return 1.0 / s
+    if s.shape == (2, 2):
+        a, b, c, d = s[0, 0], s[0, 1], s[1, 0], s[1, 1]
+        det = a * d - b * c
+        return np.array([[d / det, -b / det], [-c / det, a / det]])
+    return np.linalg.inv(s)
 
 
 def _interp(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
@@ -117,7 +131,7 @@ class SocFilter:
         kf.F = np.eye(1)
         kf.H = np.eye(1)
         kf.B = np.eye(1)
-        kf.inv = _inv_1x1
+        kf.inv = _inv_small
         self._kf = kf
         self._clear()
 
@@ -166,6 +180,8 @@ class SocFilter:
             return
         self._last_bs_t = t
         self._predict(b.current_a, b.consumed_mah, t)
+        if b.remaining is not None and b.voltage_v is not None and self._measure_both(b):
+            return
         if b.remaining is not None:
             self._measure_remaining(b.remaining)
         if b.voltage_v is not None:
@@ -258,16 +274,52 @@ class SocFilter:
         self._kf.update(z, R=np.array([[r]]), H=self._kf.H)
         self._clamp()
 
+    def _measure_both(self, b: BatteryStatus) -> bool:
+        """battery_remaining then the voltage of one BATTERY_STATUS in one update, when that changes nothing.
+
+        Returns False, having changed nothing, unless the filter is initialised, both values are valid, both pass
+        their gates as they would in sequence (the voltage gated against the posterior after battery_remaining,
+        computed here with filterpy's scalar arithmetic) and that intermediate estimate lies in [0, 1] (no clamp
+        between the two updates); then one filterpy update with a 2-row H fuses both."""
+        fraction = b.remaining
+        assert fraction is not None and b.voltage_v is not None
+        if not self._init or not (math.isfinite(fraction) and 0.0 <= fraction <= 1.0):
+            return False
+        volt = self._voltage_measurement(b.voltage_v, b.current_a)
+        if volt is None:
+            return False
+        z1, r1 = fraction, self.remaining_var
+        z2, r2 = volt
+        x, p = float(self._kf.x[0, 0]), float(self._kf.P[0, 0])
+        y1 = z1 - x
+        if y1 * y1 > self.gate2 * (p + r1):
+            return False
+        # the posterior after battery_remaining alone, as KalmanFilter.update computes it for 1x1 matrices
+        k = p * (1.0 / (p + r1))
+        x1 = x + k * y1
+        i_k = 1.0 - k
+        p1 = i_k * p * i_k + k * r1 * k
+        if not 0.0 <= x1 <= 1.0:
+            return False
+        y2 = z2 - x1
+        if y2 * y2 > self.gate2 * (p1 + r2):
+            return False
+        self._runs["remaining"] = 0
+        self._runs["voltage"] = 0
+        self._kf.update(np.array([[z1], [z2]]), R=np.array([[r1, 0.0], [0.0, r2]]), H=_H2)
+        self._clamp()
+        return True
+
     def _measure_remaining(self, fraction: float) -> None:
         if not (math.isfinite(fraction) and 0.0 <= fraction <= 1.0):
             self.rejected += 1
             return
         self._measure(fraction, self.remaining_var, "remaining")
 
-    def _measure_voltage(self, voltage_v: float, current_a: float | None) -> None:
+    def _voltage_measurement(self, voltage_v: float, current_a: float | None) -> tuple[float, float] | None:
+        """(SOC, variance) from the loaded pack voltage, or None if the voltage is not usable."""
         if not math.isfinite(voltage_v) or voltage_v <= 0:
-            self.rejected += 1
-            return
+            return None
         if current_a is not None and math.isfinite(current_a):
             v_cell = (voltage_v + current_a * self.r_int) / self.cells
             sigma = self.v_sigma
@@ -275,11 +327,16 @@ class SocFilter:
             v_cell = voltage_v / self.cells
             sigma = self.v_sigma_nc
         if not 2.5 <= v_cell <= 4.5:
-            self.rejected += 1  # not this pack's cell count / chemistry: do not trust it
-            return
+            return None  # not this pack's cell count / chemistry: do not trust it
         z = soc_from_ocv(v_cell)
-        r = max(self.v_min_var, (sigma / ocv_slope(z)) ** 2)
-        self._measure(z, r, "voltage")
+        return z, max(self.v_min_var, (sigma / ocv_slope(z)) ** 2)
+
+    def _measure_voltage(self, voltage_v: float, current_a: float | None) -> None:
+        zr = self._voltage_measurement(voltage_v, current_a)
+        if zr is None:
+            self.rejected += 1
+            return
+        self._measure(zr[0], zr[1], "voltage")
 
     def _clamp(self) -> None:
         x = float(self._kf.x[0, 0])
