@@ -505,9 +505,22 @@ def mavlink_section(res: dict[str, list[dict[str, float]]], episodes: int, speed
             f"{int(col['lost'].sum())} | {fmt_ci(col['decisions'], 1)} |"
         )
     means = sorted((float(np.mean([r["cost"] for r in res[n]])), n) for n in ORDER if res.get(n))
+    sig = []
+    for n in ORDER[1:]:
+        if res.get(n) and len(res[n]) == len(base):
+            m, h = ci(np.array([r["cost"] for r in res[n]]) - base)
+            if abs(m) > h:
+                sig.append(f"{n} {m:+,.0f} ± {h:,.0f}")
     rows += [
         "",
-        "Ranking by mean discounted cost: " + " < ".join(f"{n} ({m:,.0f})" for m, n in means) + ".",
+        "Ranking by mean discounted cost: "
+        + " < ".join(f"{n} ({m:,.0f})" for m, n in means)
+        + ". "
+        + (
+            ("Paired differences vs the MDP that exclude 0: " + "; ".join(sig) + ".")
+            if sig
+            else "None of the paired differences vs the MDP excludes 0 at 95 %."
+        ),
         "",
         "With this few episodes the intervals are wide (the t-quantile for 4 degrees of freedom is 2.8, the table "
         "uses 1.96), and the pairing is loose (the mock's random faults arrive in flight time, which differs "
