@@ -116,6 +116,8 @@ class VehicleEstimate:
         self._flags_inputs: tuple[float, float, float, bool] | None = None
         # (r, east, north, airborne, hysteresis, margin) of the last full flag computation (see range_flags)
         self._flags_margin: tuple[float, float, float, bool, float, float] | None = None
+        self._range_soc: float | None = None  # the SOC that _range_r (eq. 7 range, metres) was computed for
+        self._range_r = 0.0
         self._last_key: tuple | None = None
         # counters
         self.readings = 0
@@ -295,7 +297,9 @@ class VehicleEstimate:
             s0, e0, n0, a0 = self._flags_inputs  # type: ignore[misc]
             if a0 == airborne and abs(s0 - soc) < 5e-5 and abs(e0 - pos[0]) < 1.0 and abs(n0 - pos[1]) < 1.0:
                 return prev
-        r = range_m(soc, self.vehicle)
+        if soc != self._range_soc:  # eq. 5-7 for this SOC (it changes with the battery readings only)
+            self._range_soc, self._range_r = soc, range_m(soc, self.vehicle)
+        r = self._range_r
         hysteresis = self.flag_hysteresis_m
         mg = self._flags_margin
         if (
