@@ -320,7 +320,6 @@ def format_trends(d: dict[str, Any]) -> str:
     lines.append("| assignment | states | share | consistent | main conditions (share of the consistent states) |")
     lines.append("|---|---|---|---|---|")
     for name, v in c["assignments"].items():
-        conds = _fmt_conditions(v["conditions"], lambda n, s: s >= 0.9 or (s <= 0.1 and "idle" not in n and s > 0))
         conds = _fmt_conditions(v["conditions"], lambda n, s: s >= 0.9)
         lines.append(
             f"| {name} | {v['count']:,} | {_pct(v['share'])} | {v['count_consistent']:,} "
