@@ -22,7 +22,7 @@ class PolicyLookup(Protocol):
         self, fault: int, range_flags: Sequence[int], goals: Sequence[int], location: int, commitment: int
     ) -> np.ndarray: ...
 
-    def preference(self, values: np.ndarray, commitment: int) -> int: ...
+    def preference(self, values: np.ndarray, commitment: int, goals: Sequence[int] | None = None) -> int: ...
 
     def central_assignment(
         self,
@@ -113,7 +113,7 @@ def decide(
         c = commitment_of(assignment, goals, i)
         values = policy.uav_values(u.fault, u.range_flags, goals, u.location, c)
         bids.append({n: float(v) for n, v in zip(names, values, strict=True)})
-        prefs.append(int(policy.preference(values, c)))
+        prefs.append(int(policy.preference(values, c, goals)))  # an achieved goal reads as none (Table 4)
     new = tuple(
         int(a)
         for a in policy.central_assignment(

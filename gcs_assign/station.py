@@ -24,7 +24,7 @@ from gcs_assign.link import FrameInfo, Link
 from gcs_assign.mission import Mission
 from gcs_assign.sweep import lawnmower
 from gcs_assign.uploader import MissionDownload, MissionUpload, waypoint_items
-from gcs_assign.vehicle_cmd import Sequence, launch_sequence, rtl_sequence
+from gcs_assign.vehicle_cmd import CommandTracker, Sequence, cmd_land, launch_sequence, rtl_sequence
 
 log = logging.getLogger("gcs_assign.station")
 
@@ -45,7 +45,7 @@ FULL_DETECT_INTERVAL_S = 1.0  # wall seconds between event-detection passes over
 class Task:
     """One actuation in progress for one vehicle: a goal sweep mission, or a return to base."""
 
-    kind: str  # "goal" | "rtl" | "resume"
+    kind: str  # "goal" | "rtl" | "land" | "resume"
     goal: int
     seq: Sequence | MissionDownload
     items: list[Any] = field(default_factory=list)
@@ -422,15 +422,38 @@ class Station:
         else:
             self._idle(s, preference, now)
 
-    def _idle(self, s: VehicleSlot, preference: str, now: float) -> None:
+    def _home_failed(self, s: VehicleSlot, task: Task, now: float) -> None:
+        """RTL (or LAND) was refused or never acknowledged: a refused RTL (e.g. no GPS) becomes LAND where the
+        UAV is; anything else is retried after the backoff. Neither changes the MDP state, so no new epoch."""
+        result = getattr(task.seq, "result", "") or ""
+        self._event("WARN", f"uav{s.sysid}: {task.kind.upper()} failed (attempt {task.attempts}): {task.seq.error}")
+        snap = s.last_snapshot or s.est.snapshot(now)
+        if task.kind == "rtl" and "TIMEOUT" not in result and snap.landed is False:
+            seq = Sequence([CommandTracker(s.sysid, cmd_land(), 1, gcs_sysid=self.link.sysid,
+                                           gcs_compid=self.link.compid)], name="land")  # fmt: skip
+            s.task = Task("land", 0, seq, attempts=task.attempts)
+            self.link.send_many(s.sysid, seq.start(now))
+            self._event("WARN", f"uav{s.sysid}: LAND where it is (RTL refused)")
+        elif task.attempts < MAX_TASK_ATTEMPTS:
+            task.retry_at = now + RETRY_BACKOFF_S
+        else:
+            self._event("ERROR", f"uav{s.sysid}: cannot bring it home after {task.attempts} attempts")
+
+    def _idle(self, s: VehicleSlot, preference: str, now: float, attempts: int = 1) -> None:
         """No task: a flying UAV returns to base and lands (serv, charge or nothing to do)."""
+        if (
+            s.task is not None
+            and s.task.kind in ("rtl", "land")
+            and (s.task.seq.state == "running" or s.task.retry_at is not None)
+        ):
+            return  # already on its way home, or waiting to retry
         snap = s.last_snapshot or s.est.snapshot(now)
         flying = snap.landed is False and snap.mode not in ("RTL", "LAND")
         # Landed at base and wanting serv/charge: RTL there is the request (docs/station.md).
         at_base_request = snap.landed is not False and snap.available and preference in ("serv", "charge")
         if flying or at_base_request:
             seq = rtl_sequence(s.sysid, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
-            s.task = Task("rtl", 0, seq)
+            s.task = Task("rtl", 0, seq, attempts=attempts)
             self.link.send_many(s.sysid, seq.start(now))
             self._event("INFO", f"uav{s.sysid}: RTL ({preference})")
 
@@ -522,6 +545,12 @@ class Station:
                 else:
                     self._finish_reread(s, task, now)
                 continue
+            if task.retry_at is not None and task.kind in ("rtl", "land"):
+                if now >= task.retry_at:
+                    s.task = None
+                    if self.assignment[s.index] == 0:
+                        self._idle(s, s.preference, now, attempts=task.attempts + 1)
+                continue
             if task.retry_at is not None:
                 if now >= task.retry_at and self.assignment[s.index] == task.goal and task.goal > 0:
                     self.uploads["retried"] += 1
@@ -536,10 +565,8 @@ class Station:
             task.reported = True
             if task.kind == "goal":
                 self._report_upload(s, task, now)
-            elif task.kind == "rtl" and task.seq.state == "failed":
-                self._event("WARN", f"uav{s.sysid}: RTL failed: {task.seq.error}")
-                s.task = None
-                self._pending.append(f"uav{s.sysid}:rtl-failed")
+            elif task.kind in ("rtl", "land") and task.seq.state == "failed":
+                self._home_failed(s, task, now)
 
     def _watch_flight(self, s: VehicleSlot, task: Task, now: float) -> None:
         """A started sweep whose vehicle sits disarmed on the ground (e.g. it auto-disarmed while a lost ack was

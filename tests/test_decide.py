@@ -22,7 +22,7 @@ class RecordingPolicy:
         v[location - 1] = -1.0  # prefers the goal numbered like its location
         return v
 
-    def preference(self, values: np.ndarray, commitment: int) -> int:
+    def preference(self, values: np.ndarray, commitment: int, goals=None) -> int:
         return int(np.argmax(values))
 
     def central_assignment(

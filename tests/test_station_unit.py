@@ -28,7 +28,7 @@ class GoalPerUav:
     def uav_values(self, fault, range_flags, goals, location, commitment) -> np.ndarray:
         return np.zeros(len(goals) + 3)
 
-    def preference(self, values, commitment) -> int:
+    def preference(self, values, commitment, goals=None) -> int:
         return 0
 
     def central_assignment(self, goals, assignment, faults, preferences, available: Sequence[bool]) -> tuple:
@@ -138,3 +138,40 @@ def test_a_faulty_unavailable_uav_gets_no_task_and_reboot_reuploads() -> None:
         _feed(st, tr, clock, [v1])
     assert pol.calls[-1][2] == (True, False)
     assert st.assignment[1] == 0
+
+
+class AllIdle(GoalPerUav):
+    """Assigns nothing: every UAV should come home."""
+
+    def central_assignment(self, goals, assignment, faults, preferences, available: Sequence[bool]) -> tuple:
+        self.calls.append((tuple(goals), tuple(faults), tuple(available)))
+        return (0,) * len(available)
+
+
+class FlyingVehicle(FakeVehicle):
+    """Armed and airborne (base_mode with SAFETY_ARMED, custom mode AUTO)."""
+
+    def frames(self, health: int = HEALTHY, soc: int = 95) -> list[tuple[bytes, tuple[str, int]]]:
+        out = super().frames(health, soc)
+        hb = self.ap.heartbeat_encode(2, 3, 0x59 | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 3, 4)
+        return [(hb.pack(self.ap), self.addr), *out[1:]]
+
+
+def test_refused_rtl_becomes_land_without_a_decision_storm() -> None:
+    pol = AllIdle()
+    st, tr, clock = _station(pol)
+    v1, v2 = FlyingVehicle(1, 5001), FlyingVehicle(2, 5002)
+    for _ in range(3):
+        _feed(st, tr, clock, [v1, v2])
+    rtl = [m for m in _sent(tr, 1, "COMMAND_LONG") if m.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH]
+    assert rtl, "a flying UAV with no task is sent home"
+    n_decisions = len(st.decisions)
+    ack = v1.ap.command_ack_encode(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_RESULT_DENIED, 0, 0, 254, 191)
+    tr.inject(ack.pack(v1.ap), v1.addr)
+    for _ in range(20):
+        _feed(st, tr, clock, [v1, v2])
+    land = [m for m in _sent(tr, 1, "COMMAND_LONG") if m.command == mavlink.MAV_CMD_NAV_LAND]
+    assert land, "a refused RTL falls back to LAND"
+    assert len(st.decisions) - n_decisions <= 2  # the failure itself is no MDP event
+    # one RTL attempt is the command and 3 retries; after LAND the next attempt waits for the 3 s backoff
+    assert sum(m.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH for m in _sent(tr, 1, "COMMAND_LONG")) <= 8

@@ -100,7 +100,7 @@ def summary_text(res: dict[str, Any], goal_rows: list[tuple[int, float, list[int
     return "\n".join(lines)
 
 
-def execute(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
+def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[str, Any], Any]:
     """Run the demo once; returns the JSON result and the finished Station (for tests and tools)."""
     from gcs_assign.commands.run import open_station
 
@@ -113,7 +113,8 @@ def execute(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
     extra = list(args.mock_arg) + [f"--out={o}" for o in getattr(args, "mock_out", [])]
     if getattr(args, "signing_key", None):
         extra += ["--signing-key", str(args.signing_key)] + (["--require-signing"] if args.require_signing else [])
-    with open_station(sargs, f"udpin:127.0.0.1:{port}", meta={"case": args.case, "speed": args.speed}) as r:
+    meta = {"case": args.case, "speed": args.speed}
+    with open_station(sargs, f"udpin:127.0.0.1:{port}", meta=meta, policy=policy) as r:
         mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, extra,
                           duration_s=args.max_wall_s + 30)  # fmt: skip
         st = r.station

@@ -86,7 +86,9 @@ def _host_port(spec: str) -> tuple[str, int]:
 
 
 @contextlib.contextmanager
-def open_station(args: argparse.Namespace, connect: str, *, meta: dict[str, Any] | None = None) -> Iterator[Running]:
+def open_station(
+    args: argparse.Namespace, connect: str, *, meta: dict[str, Any] | None = None, policy: Any | None = None
+) -> Iterator[Running]:
     """Build the station from CLI arguments; closes link, log, journal and control server on exit."""
     from gcs_assign.journal import Journal, JournalError
     from gcs_assign.link import Link, LinkError
@@ -112,10 +114,11 @@ def open_station(args: argparse.Namespace, connect: str, *, meta: dict[str, Any]
         raise CommandError(str(exc)) from exc
     except OSError as exc:
         raise CommandError(f"{args.mission}: {exc.strerror or exc}") from exc
-    try:
-        policy = obtain_policies(mission, args.policies)
-    except ProvisionError as exc:
-        raise CommandError(str(exc)) from exc
+    if policy is None:  # a caller (tools/evaluate.py) may pass any object with the decide.PolicyLookup methods
+        try:
+            policy = obtain_policies(mission, args.policies)
+        except ProvisionError as exc:
+            raise CommandError(str(exc)) from exc
     with contextlib.ExitStack() as stack:
         try:
             link = stack.enter_context(Link(connect, sysid=args.sysid, compid=args.compid, signing=signing))
