@@ -218,10 +218,7 @@ class FaultMap:
         health_ext: int = 0,
     ) -> frozenset[str]:
         """Names of bits that are present, enabled and not healthy (extended fields give bits 32..63)."""
-        p = (present & 0xFFFFFFFF) | ((present_ext & 0xFFFFFFFF) << 32)
-        e = (enabled & 0xFFFFFFFF) | ((enabled_ext & 0xFFFFFFFF) << 32)
-        h = (health & 0xFFFFFFFF) | ((health_ext & 0xFFFFFFFF) << 32)
-        bad = p & e & ~h
+        bad = _mask64(present, present_ext) & _mask64(enabled, enabled_ext) & ~_mask64(health, health_ext)
         if not bad:
             return frozenset()
         return frozenset(name for name, bit in SENSOR_BITS.items() if bad >> bit & 1)
@@ -237,9 +234,7 @@ class FaultMap:
     ) -> Classification:
         """Classify raw SYS_STATUS masks into (controllability, observability, failed bit names)."""
         failed = self.failed_bits(present, enabled, health, present_ext, enabled_ext, health_ext)
-        p = (present & 0xFFFFFFFF) | ((present_ext & 0xFFFFFFFF) << 32)
-        e = (enabled & 0xFFFFFFFF) | ((enabled_ext & 0xFFFFFFFF) << 32)
-        active = p & e
+        active = _mask64(present, present_ext) & _mask64(enabled, enabled_ext)
         c = CONTROLLABLE
         for name, lvl in self.control:
             if name in failed:
@@ -270,6 +265,11 @@ class FaultMap:
         if compid is not None:
             return compid in self.camera_compids
         return mav_type == _mav.MAV_TYPE_CAMERA
+
+
+def _mask64(low: int, ext: int) -> int:
+    """One 64-bit sensor mask from a SYS_STATUS field (bits 0..31) and its *_extended twin (bits 32..63)."""
+    return (low & 0xFFFFFFFF) | ((ext & 0xFFFFFFFF) << 32)
 
 
 def _merge_levels(raw: Any, field: str, into: dict[str, str], levels: tuple[str, ...]) -> None:
