@@ -575,16 +575,20 @@ class FactoredSolver:
         acc: np.ndarray | None = None
         for i, a in enumerate(self._max_order):
             ev = self._expected(a, gv, cache)
-            if self._qbuf[i] is None:
-                q = np.subtract(ev, self._cost_i[a])
-                if q.size >= KEEP_BUFFER:
-                    self._qbuf[i] = q
+            # Q buffers are kept whatever their size: fresh arrays of a few hundred KiB are mmap'ed and
+            # page-faulted in every backup
+            qb = self._qbuf[i]
+            if qb is None or qb.shape != np.broadcast_shapes(ev.shape, self._cost_i[a].shape):
+                qb = self._qbuf[i] = np.subtract(ev, self._cost_i[a])
             else:
-                q = np.subtract(ev, self._cost_i[a], out=self._qbuf[i])
+                np.subtract(ev, self._cost_i[a], out=qb)
+            q = qb
             if acc is None:
                 acc = q
             elif acc.shape == q.shape:
                 np.maximum(acc, q, out=acc)
+            elif q.shape == np.broadcast_shapes(acc.shape, q.shape):
+                acc = np.maximum(q, acc, out=q)  # q is not read again this backup
             else:
                 shape = np.broadcast_shapes(acc.shape, q.shape)
                 if self._accbuf[i] is None or self._accbuf[i].shape != shape:
@@ -639,9 +643,8 @@ class FactoredSolver:
             if extrapolate:
                 lo, hi = float(diff.min()), float(diff.max())
                 resid = g / (1 - g) * (hi - lo)
-            else:
-                np.abs(diff, out=diff)
-                resid = float(diff.max())
+            else:  # max |d| = max(max d, -min d) exactly, without writing |d|
+                resid = max(float(diff.max()), -float(diff.min()))
             v, nxt = nxt, v
             if progress is not None:
                 progress(it, resid)
