@@ -105,6 +105,12 @@ def main() -> int:
     with blas_threads(1):
         alone = solve_uav(model)
     report["factored"]["uav_alone_seconds"] = alone.seconds
+    # level 1 VI alone (build and plan outside the clock): the like-for-like partner of the explicit VI time
+    with blas_threads(1):
+        vi_solver = FactoredSolver(build_uav(model).mdp)
+        vi_res = vi_solver.solve()
+    report["factored"]["uav_alone_vi_seconds"] = vi_res.seconds
+    report["factored"]["uav_alone_build_plan_seconds"] = alone.seconds - vi_res.seconds
     # the optional MacQueen/Porteus bounds stop (not the paper's rule): iterations, time, same policy?
     with blas_threads(1):
         t0 = time.perf_counter()
@@ -134,7 +140,8 @@ def main() -> int:
         ex["identical_policy"] = bool(np.array_equal(ep, u.policy.astype(np.int64)))
         ex["max_value_difference"] = float(np.max(np.abs(ev - u.values)))
         ex["same_iterations"] = ex["iterations"] == u.iterations
-        ex["ratio_vi"] = ex["vi_seconds"] / alone.seconds
+        ex["ratio_vi"] = ex["vi_seconds"] / alone.seconds  # explicit VI / factored build+plan+VI (conservative)
+        ex["ratio_vi_to_vi"] = ex["vi_seconds"] / vi_res.seconds  # VI only on both sides
         ex["ratio_build_and_vi"] = (ex["vi_seconds"] + ex["build_seconds"]) / alone.seconds
         report["explicit_uav"] = ex
     if args.json:
@@ -150,6 +157,10 @@ def main() -> int:
         )
     print(f"  factored both levels: {f['both_levels_seconds']:.2f} s wall, peak RSS {f['peak_rss_mib']:.0f} MiB")
     print(f"  factored uav alone (build + plan + VI): {f['uav_alone_seconds']:.2f} s")
+    print(
+        f"  factored uav alone VI only: {f['uav_alone_vi_seconds']:.3f} s "
+        f"(build + plan about {f['uav_alone_build_plan_seconds']:.3f} s)"
+    )
     x = report["factored_extrapolated_uav"]
     print(
         f"  option --extrapolate (MacQueen/Porteus, uav): {x['iterations']} iterations, {x['seconds']:.2f} s, "
@@ -165,6 +176,10 @@ def main() -> int:
             f"  ratio explicit/factored uav alone: VI {e['ratio_vi']:.1f}x, build+VI {e['ratio_build_and_vi']:.1f}x; "
             f"identical policy: {e['identical_policy']}, max |dV| {e['max_value_difference']:.1e}, "
             f"same iterations: {e['same_iterations']}"
+        )
+        print(
+            "  (ratio 'VI' above = explicit VI / factored build+plan+VI; 'build+VI' = both sides' build+VI)"
+            f"\n  ratio explicit/factored uav, VI only on both sides: {e['ratio_vi_to_vi']:.1f}x"
         )
     return 0
 
