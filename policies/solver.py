@@ -342,7 +342,7 @@ class FactoredSolver:
         identity = perm == tuple(range(len(perm)))
         out_terms = []
         for ops, _, w in terms:
-            ops = self._fuse(ops)
+            ops = self._push_perms(self._fuse(ops))
             if not identity and len(terms) == 1 and ops and isinstance(ops[-1], _Gather):
                 ops[-1] = _Gather(np.ascontiguousarray(ops[-1].lin.transpose(perm)))
                 identity = True
@@ -541,6 +541,31 @@ class FactoredSolver:
             else:
                 out.append(op)
         return out
+
+    @staticmethod
+    def _push_perms(ops: list[_Op]) -> list[_Op]:
+        """Move a contraction's input transpose into the gather before it (a gather writes any layout at
+        the same cost), also across a contraction of the leading axis that keeps the other axes in place."""
+        ops = list(ops)
+        for i, op in enumerate(ops):
+            if not isinstance(op, _Gather) or i + 1 >= len(ops) or not isinstance(ops[i + 1], _MatMul):
+                continue
+            m1 = ops[i + 1]
+            if m1.perm is not None:
+                ops[i] = _Gather(np.ascontiguousarray(op.lin.transpose(m1.perm)))
+                ops[i + 1] = _MatMul(None, m1.view, m1.table, m1.out, m1.right)
+                continue
+            if i + 2 >= len(ops) or not isinstance(ops[i + 2], _MatMul):
+                continue
+            m2 = ops[i + 2]
+            lead = not m1.right and len(m1.view) == 3 and m1.view[0] == 1 and m1.view[1] == op.lin.shape[0]
+            same_rest = len(m1.out) == op.lin.ndim and tuple(m1.out[1:]) == op.lin.shape[1:]
+            if lead and same_rest and m2.perm is not None and m2.perm[0] == 0:
+                perm = m2.perm
+                ops[i] = _Gather(np.ascontiguousarray(op.lin.transpose(perm)))
+                ops[i + 1] = _MatMul(None, m1.view, m1.table, tuple(m1.out[k] for k in perm), False)
+                ops[i + 2] = _MatMul(None, m2.view, m2.table, m2.out, m2.right)
+        return ops
 
     # ---------------------------------------------------------------- backups
 
