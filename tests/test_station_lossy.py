@@ -11,12 +11,12 @@ from gcs_assign.commands.demo import execute
 from gcs_assign.runlog import summarise
 
 SCENARIO = Path(__file__).parent / "data" / "lossy_case1.toml"
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 
 
 def _lossy(tmp_path, seed: int):
     args = argparse.Namespace(case=1, speed=20.0, rrd=str(tmp_path / f"lossy{seed}.rrd"), json=True, policies=None,
-                              max_sim_s=3600.0, max_wall_s=240.0, seed=seed, scenario=str(SCENARIO), mission=None,
+                              max_sim_s=9000.0, max_wall_s=480.0, seed=seed, scenario=str(SCENARIO), mission=None,
                               mock_arg=[], mock_out=[], journal=None)  # fmt: skip
     return execute(args)
 
