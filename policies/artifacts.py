@@ -83,14 +83,19 @@ def uav_tie_order(k: int) -> list[int]:
     return [k + 2, *range(k + 2)]
 
 
+def _solve_level(level: str, mdp: Any, progress: Callable[[int, float], None] | None) -> tuple[FactoredSolver, Any]:
+    """Check one level's sizes, then run value iteration on it (eq. 10-11)."""
+    _check_states(level, mdp.n_states)
+    solver = FactoredSolver(mdp)
+    _check_size(level, solver)
+    return solver, solver.solve(progress)
+
+
 def solve_uav(model: Model, progress: Callable[[int, float], None] | None = None) -> LevelSolution:
     """Solve level 1 (eq. 10-11) and compute the bids of every state and decision (eq. 18)."""
     t0 = time.perf_counter()
     um = build_uav(model)
-    _check_states("uav", um.mdp.n_states)
-    solver = FactoredSolver(um.mdp)
-    _check_size("uav", solver)
-    res = solver.solve(progress)
+    solver, res = _solve_level("uav", um.mdp, progress)
     seconds = time.perf_counter() - t0
     bids = solver.q_table(res.values)  # eq. 18
     policy = greedy_from_q(bids, uav_tie_order(model.k)).astype(np.int8)  # eq. 12 with the preference tie rule
@@ -104,10 +109,7 @@ def solve_central(model: Model, progress: Callable[[int, float], None] | None = 
     """Solve level 2 (eq. 10-11) and its optimal assignment policy (eq. 12) for every state."""
     t0 = time.perf_counter()
     cm = build_central(model)
-    _check_states("central", cm.mdp.n_states)
-    solver = FactoredSolver(cm.mdp)
-    _check_size("central", solver)
-    res = solver.solve(progress)
+    solver, res = _solve_level("central", cm.mdp, progress)
     seconds = time.perf_counter() - t0
     policy = expand(solver.greedy(res.values), solver.sizes).astype(np.int8)  # eq. 12
     values = expand(res.values, solver.sizes)
