@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from policies.factored import Factor, FactoredMDP, expand
+from policies.lumping import Lumping, lump
 
 Key = tuple[str, int]  # ("n", v): next-state axis of variable v; ("c", v): current-state axis
 TIE_RTOL = 1e-10  # actions whose Q is within TIE_RTOL * (1 + |max Q|) of the best count as tied
@@ -182,11 +183,43 @@ class _ActionPlan:
     layout: tuple[int, ...] = ()  # variables of the final tensor, in its axis order
 
 
+# ------------------------------------------------------------------------------ relevance (exact reduction)
+
+
+def _relevant_variables(mdp: FactoredMDP) -> set[int]:
+    """Variables the value can depend on: cost axes, closed under parents of the factors needed."""
+    m = len(mdp.sizes)
+    rel: set[int] = set()
+    for c in (*mdp.cost, mdp.cost_common):
+        rel |= {v for v in range(m) if c.shape[v] > 1}
+    while True:
+        new = set(rel)
+        for facs in mdp.factors:
+            for f in _needed(facs, rel):
+                new |= set(f.parents)
+        if new == rel:
+            return rel
+        rel = new
+
+
+def _needed(facs: Sequence[Factor], rel: set[int]) -> list[Factor]:
+    """The factors of one action that the value of the variables `rel` depends on (closed under next parents)."""
+    by_var = {f.var: f for f in facs}
+    need = set(rel)
+    stack = list(rel)
+    while stack:
+        for p in by_var[stack.pop()].next_parents:
+            if p not in need:
+                need.add(p)
+                stack.append(p)
+    return [by_var[v] for v in sorted(need)]
+
+
 # ------------------------------------------------------------------------------------------- solver
 
 
-class FactoredSolver:
-    """Plans the per-action contractions of a FactoredMDP once, then runs value iteration (eq. 10-12).
+class _Engine:
+    """Plans the per-action contractions of a FactoredMDP once, then runs value iteration (eq. 10-12) on it.
 
     `split`: None chooses by estimated work, True/False forces the low-rank split on/off."""
 
@@ -194,7 +227,10 @@ class FactoredSolver:
         self.mdp = mdp
         self.m = len(mdp.sizes)
         self.sizes = tuple(int(s) for s in mdp.sizes)
-        self.relevant = self._relevant_variables()
+        self.relevant = _relevant_variables(mdp)
+        self._nb: dict[int, int] = {}
+        self._maps: dict[int, np.ndarray] = {}
+        self._nb_keep: list[Factor] = []
         self.rshape = tuple(self.sizes[v] if v in self.relevant else 1 for v in range(self.m))
         self._set_order(tuple(range(self.m)))
         if split is None:
@@ -241,35 +277,6 @@ class FactoredSolver:
     def _to_public(self, arr: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(np.transpose(arr, self.inverse))
 
-    # ---------------------------------------------------------------- relevance (exact reduction)
-
-    def _relevant_variables(self) -> set[int]:
-        """Variables the value can depend on: cost axes, closed under parents of the factors needed."""
-        mdp = self.mdp
-        rel: set[int] = set()
-        for c in (*mdp.cost, mdp.cost_common):
-            rel |= {v for v in range(self.m) if c.shape[v] > 1}
-        while True:
-            new = set(rel)
-            for facs in mdp.factors:
-                for f in self._needed(facs, rel):
-                    new |= set(f.parents)
-            if new == rel:
-                return rel
-            rel = new
-
-    @staticmethod
-    def _needed(facs: Sequence[Factor], rel: set[int]) -> list[Factor]:
-        by_var = {f.var: f for f in facs}
-        need = set(rel)
-        stack = list(rel)
-        while stack:
-            for p in by_var[stack.pop()].next_parents:
-                if p not in need:
-                    need.add(p)
-                    stack.append(p)
-        return [by_var[v] for v in sorted(need)]
-
     # ---------------------------------------------------------------- planning
 
     def _plan_all(self, split: bool) -> list[_ActionPlan]:
@@ -314,11 +321,11 @@ class FactoredSolver:
             best = min(ready, key=lambda f: (self._out_size(layout, f), not self._is_det(f), f.var))
             del pending[best.var]
             order.append(best)
-            layout = self._emit(layout, best, [])
+            layout = self._emit(layout, best, None)
         return order
 
     def _plan(self, a: int, split: bool) -> _ActionPlan:
-        facs = self._needed(self.mdp.factors[a], self.relevant)
+        facs = _needed(self.mdp.factors[a], self.relevant)
         start: list[Key] = [("n", v) for v in self.order if v in self.relevant]
         terms: list[tuple[list[_Op], list[Key], np.ndarray | None]] = [([], start, None)]
         for f in self._order(facs):
@@ -349,10 +356,25 @@ class FactoredSolver:
             out_terms.append(_Term(ops, w))
         return _ActionPlan(out_terms, None if identity else perm, bshape, tuple(cur))
 
+    def _nonzeros(self, f: Factor) -> int:
+        """Largest number of nonzeros in a CPT row (1 for a map); cached, planning asks often."""
+        nb = self._nb.get(id(f))
+        if nb is None:
+            nb = 1 if f.deterministic else int(np.max(np.count_nonzero(f.table.reshape(-1, f.table.shape[-1]), axis=1)))
+            self._nb[id(f)] = nb
+            self._nb_keep.append(f)  # keeps id(f) unique while cached
+        return nb
+
+    def _det_table(self, f: Factor) -> np.ndarray:
+        """A CPT with one nonzero per row as the map it is (cached)."""
+        t = self._maps.get(id(f))
+        if t is None:
+            t = self._maps[id(f)] = np.argmax(f.table, axis=-1).astype(np.intp)
+            self._nb_keep.append(f)
+        return t
+
     def _is_det(self, f: Factor) -> bool:
-        if f.deterministic:
-            return True
-        return bool(np.all(np.count_nonzero(f.table.reshape(-1, f.table.shape[-1]), axis=1) <= 1))
+        return self._nonzeros(f) <= 1
 
     def _new_axes(self, layout: list[Key], f: Factor) -> list[Key]:
         new = [("c", p) for p in f.parents if ("c", p) not in layout]
@@ -361,7 +383,7 @@ class FactoredSolver:
 
     def _out_size(self, layout: list[Key], f: Factor) -> int:
         keys = [k for k in layout if k != ("n", f.var)] + self._new_axes(layout, f)
-        return int(np.prod([self.sizes[k[1]] for k in keys], dtype=np.int64))
+        return math.prod(self.sizes[k[1]] for k in keys)
 
     def _split(self, f: Factor, layout: list[Key]) -> list[tuple[Factor, np.ndarray | None]]:
         """Exact low-rank split of a CPT over its current parents already in the tensor:
@@ -457,19 +479,18 @@ class FactoredSolver:
             shape[out_layout.index(k)] = self.sizes[k[1]]
         return np.ascontiguousarray(arr).reshape(shape)
 
-    def _emit(self, layout: list[Key], f: Factor, ops: list[_Op]) -> list[Key]:
-        """Append the op(s) eliminating f's variable from a tensor with `layout`; return the new layout."""
+    def _emit(self, layout: list[Key], f: Factor, ops: list[_Op] | None) -> list[Key]:
+        """Append the op(s) eliminating f's variable from a tensor with `layout`; return the new layout
+        (with `ops` None, only the layout: the planner's dry run)."""
         v = f.var
         if ("n", v) not in layout:  # nothing downstream depends on v': its expectation is 1
             return layout
         size = self.sizes[v]
         table = f.table
-        nb = 1
-        if not f.deterministic:
-            nb = int(np.max(np.count_nonzero(table.reshape(-1, size), axis=1)))
-            if nb <= 1:
-                table = np.argmax(table, axis=-1).astype(np.intp)
-        det = table.dtype.kind in "iu"
+        nb = self._nonzeros(f)
+        det = nb <= 1
+        if det and not f.deterministic:
+            table = self._det_table(f)
         # identity map onto a current axis not yet present: pure relabel, no data movement
         if (
             det
@@ -482,12 +503,15 @@ class FactoredSolver:
         new = self._new_axes(layout, f)
         out_layout = [k for k in layout if k != ("n", v)] + new
         if det:
-            idx = table[self._parent_index(f, out_layout)] if table.ndim else table
-            ops.append(_Gather(self._lin(layout, out_layout, v, np.asarray(idx))))
+            if ops is not None:
+                idx = table[self._parent_index(f, out_layout)] if table.ndim else table
+                ops.append(_Gather(self._lin(layout, out_layout, v, np.asarray(idx))))
             return out_layout
         pkeys = [("c", p) for p in f.parents] + [("n", p) for p in f.next_parents]
         shared = [k for k in layout if k in pkeys]
         if nb * 24 < size and shared:
+            if ops is None:
+                return out_layout
             # weighted gathers: branch n takes the n-th nonzero of each CPT row
             order = np.argsort(~(table > 0), axis=-1, kind="stable")[..., :nb]
             vals = np.take_along_axis(table, order, axis=-1)
@@ -509,6 +533,8 @@ class FactoredSolver:
             n_pre = int(np.prod([sz[k[1]] for k in pre], dtype=np.int64))
             n_post = int(np.prod([sz[k[1]] for k in post], dtype=np.int64))
             if n_pre <= MAX_BATCHES or n_post == 1:
+                if ops is None:
+                    return pre + new + post
                 tab = np.ascontiguousarray(np.transpose(table, [*t_new, len(pkeys)]), dtype=np.float64)
                 tab = tab.reshape(n_rows, size)
                 new_layout = pre + new + post
@@ -520,6 +546,8 @@ class FactoredSolver:
                 return new_layout
         # batched matmul over the shared axes: W -> (shared, x, rest), T -> (shared, new, x)
         rest = [k for k in layout if k not in pkeys and k != ("n", v)]
+        if ops is None:
+            return shared + new + rest
         order_in = [*shared, ("n", v), *rest]
         perm = tuple(layout.index(k) for k in order_in)
         s_sizes = tuple(sz[k[1]] for k in shared)
@@ -701,6 +729,110 @@ class FactoredSolver:
             pick = (pol < 0) & (q >= best - tol)
             pol[pick] = a
         return pol
+
+
+class FactoredSolver:
+    """Value iteration (eq. 10-12) on a FactoredMDP: lumps equivalent values of each variable first
+    (policies.lumping, exact), then plans and iterates on the lumped MDP. Arrays in and out are in broadcast
+    form over the original variables (`rshape`).
+
+    `split`: None chooses by estimated work, True/False forces the low-rank split on/off.
+    `lump_values`: False solves the original MDP as given (for cross-checks)."""
+
+    def __init__(self, mdp: FactoredMDP, split: bool | None = None, lump_values: bool = True) -> None:
+        self.mdp = mdp
+        self.m = len(mdp.sizes)
+        self.sizes = tuple(int(s) for s in mdp.sizes)
+        self._split_arg = split
+        lumping = lump(mdp) if lump_values else None
+        self.lumping: Lumping | None = None if lumping is None or lumping.trivial else lumping
+        self.engine = _Engine(self.lumping.mdp if self.lumping else mdp, split)
+        self._plain: _Engine | None = None if self.lumping else self.engine
+        self.relevant = _relevant_variables(mdp)
+        self.rshape = tuple(self.sizes[v] if v in self.relevant else 1 for v in range(self.m))
+
+    @property
+    def plans(self) -> list[_ActionPlan]:
+        """The per-action plans of the engine that iterates (one per action)."""
+        return self.engine.plans
+
+    @property
+    def split(self) -> bool:
+        """Whether the engine uses the low-rank split."""
+        return self.engine.split
+
+    def _expand(self, arr: np.ndarray) -> np.ndarray:
+        return self.lumping.expand(arr) if self.lumping else arr
+
+    def _lumped(self, values: np.ndarray) -> np.ndarray | None:
+        """`values` at the representative states if they are constant on every block, else None."""
+        full = np.broadcast_to(values, self.rshape)
+        if self.lumping is None:
+            return full
+        red = self.lumping.reduce(full)
+        red = np.broadcast_to(red, tuple(s if e > 1 else 1 for s, e in zip(red.shape, self.engine.rshape, strict=True)))
+        small = red[tuple(slice(None) if e > 1 else slice(0, 1) for e in self.engine.rshape)]
+        if not np.array_equal(np.broadcast_to(self.lumping.expand(small), self.rshape), full):
+            return None
+        return small
+
+    def _fallback(self) -> _Engine:
+        if self._plain is None:
+            self._plain = _Engine(self.mdp, self._split_arg)
+        return self._plain
+
+    def expected_next(self, a: int, values: np.ndarray) -> np.ndarray:
+        """E[V(s') | s, a] in broadcast form for V of shape `rshape`."""
+        small = self._lumped(values)
+        if small is None:
+            return self._fallback().expected_next(a, values)
+        return self._expand(self.engine.expected_next(a, small))
+
+    def q_action(self, a: int, values: np.ndarray) -> np.ndarray:
+        """Q(s, a) = -J(s, a) + gamma * E[V(s')] (eq. 18), broadcast form over the relevant variables."""
+        small = self._lumped(values)
+        if small is None:
+            return self._fallback().q_action(a, values)
+        return self._expand(self.engine.q_action(a, small))
+
+    def bellman(self, values: np.ndarray) -> np.ndarray:
+        """One value-iteration step V <- max_a Q(., a) (eq. 10), broadcast form of shape `rshape`."""
+        small = self._lumped(values)
+        if small is None:
+            return self._fallback().bellman(values)
+        return np.ascontiguousarray(np.broadcast_to(self._expand(self.engine.bellman(small)), self.rshape))
+
+    def max_iterations(self) -> int:
+        """Iteration cap from ||V_{t+1} - V_t|| <= gamma^t max|J| (a safety net, never reached normally)."""
+        return self.engine.max_iterations()
+
+    def solve(
+        self,
+        progress: Callable[[int, float], None] | None = None,
+        extrapolate: bool = False,
+        max_iter: int | None = None,
+    ) -> SolveResult:
+        """Value iteration from V = 0 until ||V_{t+1} - V_t||_inf < threshold (eq. 11); on the lumped MDP
+        the iterates, residuals and stopping iteration are those of the original one.
+
+        With `extrapolate`, stop instead when the MacQueen/Porteus bounds are closer than the threshold
+        and return their midpoint (an option; the default is the paper's rule)."""
+        res = self.engine.solve(progress, extrapolate, max_iter)
+        values = np.ascontiguousarray(np.broadcast_to(self._expand(res.values), self.rshape))
+        return SolveResult(values, res.iterations, res.residual, res.seconds, res.converged)
+
+    def q_table(self, values: np.ndarray) -> np.ndarray:
+        """Q(s, a) for every state and action (eq. 18) as an (S, A) array."""
+        cols = [expand(self.q_action(a, values), self.sizes) for a in range(len(self.mdp.actions))]
+        return np.stack(cols, axis=1)
+
+    def greedy(self, values: np.ndarray, prefer: Sequence[int] | None = None) -> np.ndarray:
+        """Greedy policy (eq. 12) in broadcast form; ties (TIE_RTOL) go to the first of `prefer` (default
+        action order)."""
+        small = self._lumped(values)
+        if small is None:
+            return self._fallback().greedy(values, prefer)
+        return np.ascontiguousarray(np.broadcast_to(self._expand(self.engine.greedy(small, prefer)), self.rshape))
 
 
 def greedy_from_q(q: np.ndarray, prefer: Sequence[int] | None = None) -> np.ndarray:
