@@ -86,26 +86,32 @@ def _cost_features(mdp: FactoredMDP, v: int) -> list[np.ndarray]:
 def _factor_features(mdp: FactoredMDP, parts: list[np.ndarray], v: int) -> list[np.ndarray]:
     """Slices along v of every factor with v as a parent, its own variable aggregated over its blocks."""
     out = [parts[v].astype(np.float64)[:, None]]  # the current block: grouping only refines
+    seen: set[tuple] = set()
     for facs in mdp.factors:
         for f in facs:
             keys = (*f.parents, *f.next_parents)
-            if v not in keys:
+            ident = (id(f.table), f.var, keys)  # actions often share a factor's table: compare it once
+            if v not in keys or ident in seen:
                 continue
+            seen.add(ident)
             t = _aggregate(f, parts[f.var])
             out += [_features(t, ax) for ax, p in enumerate(keys) if p == v]
     return out
 
 
 def _group(features: list[np.ndarray], n: int) -> np.ndarray:
-    """Partition of n values: i joins the first block whose first value agrees with i to TOL everywhere."""
-    close = np.ones((n, n), dtype=bool)
-    for m in features:
-        close &= np.max(np.abs(m[:, None, :] - m[None, :, :]), axis=2, initial=0.0) <= TOL
+    """Partition of n values: value i joins the block of the first value that agrees with it to TOL in every
+    feature. Candidates come from hashing the features on a coarse grid, then every member is checked
+    against its block's first value at TOL (a grid cell never merges values that differ by more)."""
+    feats = np.concatenate([m.reshape(n, -1) for m in features], axis=1)
+    grid = np.round(feats * 1e9).astype(np.int64)
+    seen: dict[bytes, int] = {}
+    cand = [seen.setdefault(row.tobytes(), len(seen)) for row in grid]
     part = np.full(n, -1, dtype=np.int64)
     reps: list[int] = []
     for i in range(n):
         for b, r in enumerate(reps):
-            if close[i, r]:
+            if cand[r] == cand[i] and np.max(np.abs(feats[i] - feats[r]), initial=0.0) <= TOL:
                 part[i] = b
                 break
         else:

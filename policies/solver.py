@@ -250,15 +250,29 @@ class _Engine:
             if max(self.plans, key=lambda p: int(np.prod(p.bshape))).perm is not None:
                 self._set_order(old[0])
                 self.plans = old[1]
-        # maximise over the actions with the smallest Q tensors first, broadcasting as late as possible
-        qsize = [
-            int(np.prod(np.broadcast_shapes(p.bshape, c.shape))) for p, c in zip(self.plans, self._cost_i, strict=True)
-        ]
-        self._max_order = sorted(range(len(self.plans)), key=lambda a: qsize[a])
-        # reusable buffers of one backup (the solver is used by one thread at a time)
+        # maximise over the actions with the smallest Q tensors first, broadcasting as late as possible; the
+        # schedule (shapes, buffers) is fixed here so that a backup does no shape arithmetic
+        qshape = [np.broadcast_shapes(p.bshape, c.shape) for p, c in zip(self.plans, self._cost_i, strict=True)]
+        self._max_order = sorted(range(len(self.plans)), key=lambda a: math.prod(qshape[a]))
+        self._qbuf = [np.empty(qshape[a]) for a in self._max_order]
+        self._accbuf: list[np.ndarray | None] = []
+        self._acc_mode: list[str] = []
+        acc: tuple[int, ...] | None = None
+        for a in self._max_order:
+            q = qshape[a]
+            both = q if acc is None else np.broadcast_shapes(acc, q)
+            mode = "init" if acc is None else "same" if acc == q else "into_q" if both == q else "new"
+            self._acc_mode.append(mode)
+            self._accbuf.append(np.empty(both) if mode == "new" else None)
+            acc = both
+        # the largest action usually covers every axis: its Q is written into the output directly, with its
+        # cost and the common cost laid out in full (two arrays of the value's size, flat subtractions)
+        last = self._max_order[-1]
+        self._direct = acc == self._rshape_i and qshape[last] == self._rshape_i
+        if self._direct:
+            self._cost_last = np.ascontiguousarray(np.broadcast_to(self._cost_i[last], self._rshape_i))
+            self._common_full = np.ascontiguousarray(np.broadcast_to(self._common_i, self._rshape_i))
         self._gv = np.empty(self._rshape_i)
-        self._qbuf: list[np.ndarray | None] = [None] * len(self.plans)
-        self._accbuf: list[np.ndarray | None] = [None] * len(self.plans)
 
     def _set_order(self, order: tuple[int, ...]) -> None:
         """Internal axis order of every tensor (the public API stays in the variables' own order)."""
@@ -625,30 +639,27 @@ class _Engine:
         """eq. 10 in internal order: out <- max_a (-J(., a) + gamma E[V(s')])."""
         gv = np.multiply(self.mdp.gamma, values, out=self._gv)
         cache: dict[bytes, np.ndarray] = {}
+        order = self._max_order
+        n = len(order) - 1 if self._direct else len(order)
         acc: np.ndarray | None = None
-        for i, a in enumerate(self._max_order):
-            ev = self._expected(a, gv, cache)
-            # Q buffers are kept whatever their size: fresh arrays of a few hundred KiB are mmap'ed and
-            # page-faulted in every backup
-            qb = self._qbuf[i]
-            if qb is None or qb.shape != np.broadcast_shapes(ev.shape, self._cost_i[a].shape):
-                qb = self._qbuf[i] = np.subtract(ev, self._cost_i[a])
-            else:
-                np.subtract(ev, self._cost_i[a], out=qb)
-            q = qb
-            if acc is None:
+        for i in range(n):
+            a = order[i]
+            q = np.subtract(self._expected(a, gv, cache), self._cost_i[a], out=self._qbuf[i])
+            mode = self._acc_mode[i]
+            if mode == "init":
                 acc = q
-            elif acc.shape == q.shape:
+            elif mode == "same":
                 np.maximum(acc, q, out=acc)
-            elif q.shape == np.broadcast_shapes(acc.shape, q.shape):
+            elif mode == "into_q":
                 acc = np.maximum(q, acc, out=q)  # q is not read again this backup
             else:
-                shape = np.broadcast_shapes(acc.shape, q.shape)
-                if self._accbuf[i] is None or self._accbuf[i].shape != shape:
-                    self._accbuf[i] = np.empty(shape)
                 acc = np.maximum(acc, q, out=self._accbuf[i])
-        np.subtract(acc, self._common_i, out=out)
-        return out
+        if not self._direct:
+            return np.subtract(acc, self._common_i, out=out)
+        np.subtract(self._expected(order[-1], gv, cache), self._cost_last, out=out)
+        if acc is not None:
+            np.maximum(out, acc, out=out)
+        return np.subtract(out, self._common_full, out=out)
 
     def expected_next(self, a: int, values: np.ndarray) -> np.ndarray:
         """E[V(s') | s, a] in broadcast form (variables' own order) for V of shape `rshape`."""
