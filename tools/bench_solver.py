@@ -5,7 +5,7 @@ value iteration of level 1 built from the same factors, with the same stopping r
 The explicit baseline runs in a subprocess so that its peak RSS is measured separately. Prints seconds,
 iterations, peak RSS, the speed ratio and whether the level-1 policies are identical.
 
-    python tools/bench_solver.py [--preset paper] [--serial] [--no-explicit] [--json]
+    python tools/bench_solver.py [--preset paper] [--serial] [--no-explicit] [--repeats 5] [--json]
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from policies._blas import blas_threads
-from policies.artifacts import solve_model, solve_uav, uav_tie_order
-from policies.config import preset
+from policies.artifacts import solve_model, uav_tie_order
+from policies.config import Model, preset
 from policies.factored import expand, explicit_matrices
 from policies.solver import FactoredSolver, greedy_from_q
 from policies.uav import build_uav
@@ -69,12 +69,24 @@ def explicit_worker(preset_name: str, out: Path) -> None:
     print(json.dumps(info))
 
 
+def factored_uav_run(model: Model) -> dict[str, float]:
+    """One level-1 solve from the model: seconds of build + lump + plan, of value iteration, and in total."""
+    with blas_threads(1):
+        t0 = time.perf_counter()
+        solver = FactoredSolver(build_uav(model).mdp)
+        t1 = time.perf_counter()
+        res = solver.solve()
+        t2 = time.perf_counter()
+    return {"build_plan": t1 - t0, "vi": res.seconds, "total": t2 - t0}
+
+
 def main() -> int:
     """Run the benchmark and print the figures."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--serial", action="store_true", help="solve the two levels one after the other")
     ap.add_argument("--no-explicit", action="store_true", help="skip the explicit baseline")
+    ap.add_argument("--repeats", type=int, default=5, help="runs of the factored level-1 solve (median reported)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--explicit-worker", metavar="OUT", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -101,16 +113,17 @@ def main() -> int:
             },
         },
     }
-    # level 1 alone (the explicit baseline solves level 1 alone too): the fair denominator of the ratio
-    with blas_threads(1):
-        alone = solve_uav(model)
-    report["factored"]["uav_alone_seconds"] = alone.seconds
-    # level 1 VI alone (build and plan outside the clock): the like-for-like partner of the explicit VI time
-    with blas_threads(1):
-        vi_solver = FactoredSolver(build_uav(model).mdp)
-        vi_res = vi_solver.solve()
-    report["factored"]["uav_alone_vi_seconds"] = vi_res.seconds
-    report["factored"]["uav_alone_build_plan_seconds"] = alone.seconds - vi_res.seconds
+    # level 1 alone (the explicit baseline solves level 1 alone too): the fair denominator of the ratio.
+    # Build + lump + plan and VI are timed in the same run; a run this short is at the mercy of the machine
+    # for a few ms, so it is repeated and the median of each figure is reported (the explicit run takes
+    # about 20 s and runs once)
+    runs = [factored_uav_run(model) for _ in range(max(1, args.repeats))]
+    med = {key: float(np.median([r[key] for r in runs])) for key in runs[0]}
+    report["factored"]["uav_alone_repeats"] = len(runs)
+    report["factored"]["uav_alone_seconds"] = med["total"]
+    report["factored"]["uav_alone_vi_seconds"] = med["vi"]
+    report["factored"]["uav_alone_build_plan_seconds"] = med["build_plan"]
+    report["factored"]["uav_alone_min_seconds"] = min(r["total"] for r in runs)
     # the optional MacQueen/Porteus bounds stop (not the paper's rule): iterations, time, same policy?
     with blas_threads(1):
         t0 = time.perf_counter()
@@ -140,9 +153,11 @@ def main() -> int:
         ex["identical_policy"] = bool(np.array_equal(ep, u.policy.astype(np.int64)))
         ex["max_value_difference"] = float(np.max(np.abs(ev - u.values)))
         ex["same_iterations"] = ex["iterations"] == u.iterations
-        ex["ratio_vi"] = ex["vi_seconds"] / alone.seconds  # explicit VI / factored build+plan+VI (conservative)
-        ex["ratio_vi_to_vi"] = ex["vi_seconds"] / vi_res.seconds  # VI only on both sides
-        ex["ratio_build_and_vi"] = (ex["vi_seconds"] + ex["build_seconds"]) / alone.seconds
+        f = report["factored"]
+        ex["ratio_vi"] = ex["vi_seconds"] / f["uav_alone_seconds"]  # explicit VI / factored build+plan+VI
+        ex["ratio_vi_to_vi"] = ex["vi_seconds"] / f["uav_alone_vi_seconds"]  # VI only on both sides
+        ex["ratio_build_and_vi"] = (ex["vi_seconds"] + ex["build_seconds"]) / f["uav_alone_seconds"]
+        ex["target_80x_met"] = min(ex["ratio_vi"], ex["ratio_vi_to_vi"], ex["ratio_build_and_vi"]) >= 80.0
         report["explicit_uav"] = ex
     if args.json:
         print(json.dumps(report, indent=2))
@@ -156,10 +171,10 @@ def main() -> int:
             f"residual {d['residual']:.2e}, {d['seconds']:.2f} s"
         )
     print(f"  factored both levels: {f['both_levels_seconds']:.2f} s wall, peak RSS {f['peak_rss_mib']:.0f} MiB")
-    print(f"  factored uav alone (build + plan + VI): {f['uav_alone_seconds']:.2f} s")
     print(
-        f"  factored uav alone VI only: {f['uav_alone_vi_seconds']:.3f} s "
-        f"(build + plan about {f['uav_alone_build_plan_seconds']:.3f} s)"
+        f"  factored uav alone, median of {f['uav_alone_repeats']}: build + lump + plan "
+        f"{f['uav_alone_build_plan_seconds']:.3f} s, VI {f['uav_alone_vi_seconds']:.3f} s, "
+        f"total {f['uav_alone_seconds']:.3f} s (fastest run {f['uav_alone_min_seconds']:.3f} s)"
     )
     x = report["factored_extrapolated_uav"]
     print(
@@ -173,13 +188,13 @@ def main() -> int:
             f"VI {e['vi_seconds']:.1f} s, {e['iterations']} iterations, peak RSS {e['peak_rss_mib']:.0f} MiB"
         )
         print(
-            f"  ratio explicit/factored uav alone: VI {e['ratio_vi']:.1f}x, build+VI {e['ratio_build_and_vi']:.1f}x; "
-            f"identical policy: {e['identical_policy']}, max |dV| {e['max_value_difference']:.1e}, "
+            f"  identical policy: {e['identical_policy']}, max |dV| {e['max_value_difference']:.1e}, "
             f"same iterations: {e['same_iterations']}"
         )
         print(
-            "  (ratio 'VI' above = explicit VI / factored build+plan+VI; 'build+VI' = both sides' build+VI)"
-            f"\n  ratio explicit/factored uav, VI only on both sides: {e['ratio_vi_to_vi']:.1f}x"
+            f"  ratio explicit/factored uav: whole solve on both sides (build + VI) {e['ratio_build_and_vi']:.1f}x; "
+            f"VI only on both sides {e['ratio_vi_to_vi']:.1f}x; explicit VI / factored whole solve "
+            f"{e['ratio_vi']:.1f}x; target >= 80x on all three: {e['target_80x_met']}"
         )
     return 0
 
