@@ -19,6 +19,10 @@ same for every assignment. The planner keeps the split only when its estimated w
 
 All index arrays and tables are built once (`FactoredSolver.__init__`); an iteration is a fixed sequence
 of numpy operations on arrays no larger than the (reduced) state tensor.
+
+Before planning, `FactoredSolver` lumps the values of each variable that value iteration cannot tell
+apart (policies.lumping, exact: same iterates, residuals and policy) and plans on the lumped MDP; its
+public methods take and return arrays over the original variables.
 """
 
 from __future__ import annotations
@@ -781,7 +785,6 @@ class FactoredSolver:
         if self.lumping is None:
             return full
         red = self.lumping.reduce(full)
-        red = np.broadcast_to(red, tuple(s if e > 1 else 1 for s, e in zip(red.shape, self.engine.rshape, strict=True)))
         small = red[tuple(slice(None) if e > 1 else slice(0, 1) for e in self.engine.rshape)]
         if not np.array_equal(np.broadcast_to(self.lumping.expand(small), self.rshape), full):
             return None
