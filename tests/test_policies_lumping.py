@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from policies.config import preset
 from policies.factored import Factor, FactoredMDP, expand, explicit_matrices
@@ -17,7 +19,7 @@ from policies.solver import FactoredSolver, greedy_from_q
 from policies.uav import build_uav
 from tests.test_policies_solver import explicit_vi
 
-BLOCKS = np.array([0, 1, 1, 2, 2, 2])  # planted partition of the 6 values of x
+BLOCKS = np.array([0, 1, 1, 2, 2, 2])  # planted partition of the 6 values of x (the default)
 
 
 def _cpt(rng: np.random.Generator, shape: tuple[int, ...], size: int) -> np.ndarray:
@@ -25,36 +27,37 @@ def _cpt(rng: np.random.Generator, shape: tuple[int, ...], size: int) -> np.ndar
     return t / t.sum(axis=-1, keepdims=True)
 
 
-def planted_mdp(seed: int, break_value: int | None = None) -> FactoredMDP:
-    """x (6 values, blocks BLOCKS), y (3), z (4, a next-state child of x). With `break_value`, that value
-    of x gets its own cost, which must split it from its block."""
+def planted_mdp(seed: int, break_value: int | None = None, blocks: np.ndarray = BLOCKS) -> FactoredMDP:
+    """x (values in `blocks`), y (3), z (4, a next-state child of x). With `break_value`, that value of x
+    gets its own cost, which must split it from its block."""
     rng = np.random.default_rng(seed)
-    nb = int(BLOCKS.max()) + 1
-    sizes = (6, 3, 4)
+    nb = int(blocks.max()) + 1
+    nx = len(blocks)
+    sizes = (nx, 3, 4)
     x, y, z = range(3)
     factors, costs = [], []
     for a in range(3):
         # x' given (x, y): block-to-block probabilities depend on block(x) and y only; inside the target block
         # the probability is split by weights that depend on the exact x (allowed: the block total is the same)
         blk = _cpt(rng, (nb, 3), nb)
-        inner = rng.random((6, 3, 6)) + 0.1
-        t = np.zeros((6, 3, 6))
-        for i in range(6):
+        inner = rng.random((nx, 3, nx)) + 0.1
+        t = np.zeros((nx, 3, nx))
+        for i in range(nx):
             for b in range(nb):
-                members = np.equal(BLOCKS, b)
+                members = np.equal(blocks, b)
                 w = inner[i, :, members].T  # (3, members)
-                t[i][:, members] = blk[BLOCKS[i]][:, b][:, None] * w / w.sum(axis=1, keepdims=True)
+                t[i][:, members] = blk[blocks[i]][:, b][:, None] * w / w.sum(axis=1, keepdims=True)
         # y' given (y, x): depends on x through its block only
-        ty = _cpt(rng, (3, nb), 3)[:, BLOCKS, :]
+        ty = _cpt(rng, (3, nb), 3)[:, blocks, :]
         # z' given (z) and the next x': through block(x') only
-        tz = _cpt(rng, (4, nb), 4)[:, BLOCKS, :]
+        tz = _cpt(rng, (4, nb), 4)[:, blocks, :]
         facs = (Factor(x, t, (x, y)), Factor(y, ty, (y, x)), Factor(z, tz, (z,), (x,)))
         factors.append(facs)
-        cx = rng.random(nb)[BLOCKS] * 10
+        cx = rng.random(nb)[blocks] * 10
         if break_value is not None:
             cx = cx.copy()
             cx[break_value] += 1.0
-        costs.append(cx.reshape(6, 1, 1) + rng.random((1, 3, 4)) * (a + 1))
+        costs.append(cx.reshape(nx, 1, 1) + rng.random((1, 3, 4)) * (a + 1))
     return FactoredMDP(
         names=("x", "y", "z"),
         sizes=sizes,
@@ -119,3 +122,19 @@ def test_paper_faults_lump_into_four_blocks_and_give_the_unlumped_solution() -> 
     assert a.iterations == b.iterations
     assert np.max(np.abs(a.values - b.values)) < 1e-9
     assert np.array_equal(lumped.greedy(a.values), plain.greedy(b.values))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.integers(0, 3), min_size=2, max_size=7), st.integers(0, 2**16))
+def test_any_planted_partition_is_found_and_exact(labels: list[int], seed: int) -> None:
+    # relabel in order of first appearance: block ids as lump() numbers them
+    first: dict[int, int] = {}
+    blocks = np.array([first.setdefault(x, len(first)) for x in labels])
+    mdp = planted_mdp(seed, blocks=blocks)
+    found = lump(mdp).blocks[0]
+    # random block-level tables separate distinct planted blocks (almost surely), so exactly those are found
+    assert np.array_equal(found, blocks)
+    v_exp, it_exp = explicit_vi(mdp, explicit_matrices(mdp))
+    res = FactoredSolver(mdp).solve()
+    assert res.iterations == it_exp
+    assert np.max(np.abs(expand(res.values, mdp.sizes) - v_exp)) < 1e-9
