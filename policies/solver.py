@@ -175,6 +175,8 @@ _Op = _Gather | _Branch | _MatMul
 class _Term:
     ops: list[_Op]
     weight: np.ndarray | None  # deferred weight, broadcast over current axes (canonical order), or None
+    perm: tuple[int, ...] | None = None  # transpose of this term's final tensor into canonical order
+    bshape: tuple[int, ...] = ()  # this term's broadcast shape (terms of a split can end in other layouts)
     keys: list[bytes] = field(default_factory=list)  # chained digests of the op prefixes
     keep: list[bool] = field(default_factory=list)  # prefix result shared with another term/action
 
@@ -182,9 +184,9 @@ class _Term:
 @dataclass
 class _ActionPlan:
     terms: list[_Term]
-    perm: tuple[int, ...] | None  # transpose of a term's final tensor into canonical variable order
-    bshape: tuple[int, ...]  # broadcast shape (ndim m, internal order) of E[V(s') | s, a]
-    layout: tuple[int, ...] = ()  # variables of the final tensor, in its axis order
+    perm: tuple[int, ...] | None  # transpose of the first term's final tensor into canonical variable order
+    bshape: tuple[int, ...]  # broadcast shape (ndim m, internal order) of E[V(s') | s, a]: all terms summed
+    layout: tuple[int, ...] = ()  # variables of the first term's final tensor, in its axis order
 
 
 # ------------------------------------------------------------------------------ relevance (exact reduction)
@@ -360,19 +362,22 @@ class _Engine:
                         continue
                     new_terms.append((ops_r, lay_r, w_r))
             terms = new_terms
-        layout = terms[0][1]
-        cur = [k[1] for k in layout]
-        perm = tuple(cur.index(v) for v in sorted(cur, key=self.pos.__getitem__))
-        bshape = tuple(self.sizes[v] if v in cur else 1 for v in self.order)
-        identity = perm == tuple(range(len(perm)))
+        # each term has its own final layout: a basis CPT that is a map appends its axes (gather), a dense
+        # one keeps the variable's place (matmul)
         out_terms = []
-        for ops, _, w in terms:
+        for ops, layout, w in terms:
+            cur = [k[1] for k in layout]
+            perm = tuple(cur.index(v) for v in sorted(cur, key=self.pos.__getitem__))
+            tshape = tuple(self.sizes[v] if v in cur else 1 for v in self.order)
+            identity = perm == tuple(range(len(perm)))
             ops = self._push_perms(self._fuse(ops))
             if not identity and len(terms) == 1 and ops and isinstance(ops[-1], _Gather):
                 ops[-1] = _Gather(np.ascontiguousarray(ops[-1].lin.transpose(perm)))
                 identity = True
-            out_terms.append(_Term(ops, w))
-        return _ActionPlan(out_terms, None if identity else perm, bshape, tuple(cur))
+            out_terms.append(_Term(ops, w, None if identity else perm, tshape))
+        shapes = [t.bshape for t in out_terms] + [t.weight.shape for t in out_terms if t.weight is not None]
+        first = [k[1] for k in terms[0][1]]
+        return _ActionPlan(out_terms, out_terms[0].perm, np.broadcast_shapes(*shapes), tuple(first))
 
     def _nonzeros(self, f: Factor) -> int:
         """Largest number of nonzeros in a CPT row (1 for a map); cached, planning asks often."""
@@ -630,9 +635,9 @@ class _Engine:
                 w = term.ops[i](w)
                 if term.keep[i]:
                     cache[term.keys[i]] = w
-            if plan.perm is not None:
-                w = np.transpose(w, plan.perm)
-            w = w.reshape(plan.bshape)
+            if term.perm is not None:
+                w = np.transpose(w, term.perm)
+            w = w.reshape(term.bshape)
             if term.weight is not None:
                 w = w * term.weight
             total = w if total is None else total + w

@@ -143,3 +143,28 @@ def test_invalid_descriptions_are_refused() -> None:
     cyc[0] = Factor(0, _cpt(np.random.default_rng(0), (3, 4), 3), (0,), (2,))  # x0' <- x2' <- x0'
     with pytest.raises(ValueError, match="cycle"):
         FactoredMDP(mdp.names, mdp.sizes, mdp.actions[:1], (tuple(cyc),), mdp.cost[:1], 0.9, 1e-9)
+
+
+def test_split_terms_that_end_in_different_layouts() -> None:
+    """A CPT of rank 2 over a current parent whose basis rows are a permutation (a map: gather, the parent axis
+    appended) and a dense CPT (matmul, the axis kept in place): each term is transposed by its own layout."""
+    rng = np.random.default_rng(0)
+    sizes = (4, 3, 2)
+    shift = np.eye(3)[[1, 2, 0]]  # x1' = x1 + 1 mod 3 as a one-hot CPT
+    dense = _cpt(rng, (3,), 3)
+    by_x0 = np.stack([shift, shift, dense, 0.5 * shift + 0.5 * dense])  # (x0, x1, x1'), rank 2 over x0
+    facs = (
+        Factor(0, _cpt(rng, (4,), 4), (0,)),
+        Factor(1, np.ascontiguousarray(by_x0.transpose(1, 0, 2)), (1, 0)),
+        Factor(2, np.array([1, 0]), (2,)),
+    )
+    mdp = FactoredMDP(("x0", "x1", "x2"), sizes, ("a",), (facs,), (rng.random(sizes) * 10,), 0.9, 1e-9)
+    v_exp, it_exp = explicit_vi(mdp, explicit_matrices(mdp))
+    for split in (True, False):
+        solver = FactoredSolver(mdp, split=split)
+        res = solver.solve()
+        assert res.iterations == it_exp
+        assert np.max(np.abs(expand(res.values, sizes) - v_exp)) < 1e-9
+    split_plan = FactoredSolver(mdp, split=True).plans[0]
+    assert len(split_plan.terms) == 2
+    assert split_plan.terms[0].perm != split_plan.terms[1].perm  # the case under test: two final layouts
