@@ -63,6 +63,8 @@ class FactoredMDP:
         for arr in (*self.cost, self.cost_common):
             if arr.ndim != m or any(s not in (1, n) for s, n in zip(arr.shape, self.sizes, strict=True)):
                 raise ValueError(f"cost of shape {arr.shape} is not broadcastable to {self.sizes}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError("costs must be finite")
         for a, facs in enumerate(self.factors):
             seen = sorted(f.var for f in facs)
             if seen != list(range(m)):
@@ -81,6 +83,10 @@ class FactoredMDP:
         pshape = tuple(self.sizes[p] for p in f.parents) + tuple(self.sizes[p] for p in f.next_parents)
         if f.var in f.next_parents:
             raise ValueError(f"{where}: a variable cannot be its own next parent")
+        if len(set(f.parents)) != len(f.parents) or len(set(f.next_parents)) != len(f.next_parents):
+            raise ValueError(f"{where}: a parent is listed twice")
+        if not f.deterministic and not np.all(np.isfinite(f.table)):
+            raise ValueError(f"{where}: CPT entries must be finite")
         if f.deterministic:
             if f.table.shape != pshape:
                 raise ValueError(f"{where}: map shape {f.table.shape} != parents {pshape}")

@@ -24,7 +24,8 @@ import numpy as np
 
 from policies.factored import Factor, FactoredMDP
 
-TOL = 1e-12  # relative tolerance of "the same" (sums of probabilities may differ in the last bits)
+TOL = 1e-12  # tolerance of "the same", per entry: relative above 1, absolute below (sums of probabilities
+# may differ in the last bits)
 
 
 @dataclass(frozen=True)
@@ -72,9 +73,8 @@ def _aggregate(f: Factor, part: np.ndarray) -> np.ndarray:
 
 
 def _features(arr: np.ndarray, v: int) -> np.ndarray:
-    """(values of v, features) matrix of an array's slices along axis v, each feature scaled to about 1."""
-    mat = np.moveaxis(arr, v, 0).reshape(arr.shape[v], -1)
-    return mat / max(1.0, float(np.max(np.abs(mat))) if mat.size else 1.0)
+    """(values of v, features) matrix of an array's slices along axis v (unscaled: the tolerance is per entry)."""
+    return np.moveaxis(np.asarray(arr, dtype=np.float64), v, 0).reshape(arr.shape[v], -1)
 
 
 def _cost_features(mdp: FactoredMDP, v: int) -> list[np.ndarray]:
@@ -99,19 +99,36 @@ def _factor_features(mdp: FactoredMDP, parts: list[np.ndarray], v: int) -> list[
     return out
 
 
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal to TOL entry by entry, relative to the entries compared (absolute below 1)."""
+    return bool(np.all(np.abs(a - b) <= TOL * np.maximum(1.0, np.maximum(np.abs(a), np.abs(b)))))
+
+
+def _keys(feats: np.ndarray) -> list[bytes]:
+    """A hash key per row: entries on a grid of 1e-9 below magnitude 1 and of 9 significant digits above
+    (the decade is part of the key). Equal rows get equal keys and near-equal rows almost always do; only
+    the TOL check merges anything."""
+    big = np.abs(feats) > 1.0
+    if not big.any():
+        return [g.tobytes() for g in np.round(feats * 1e9).astype(np.int64)]
+    decade = np.zeros(feats.shape)
+    decade[big] = np.floor(np.log10(np.abs(feats[big])))
+    grid = np.round(feats / (1e-9 * 10.0**decade)).astype(np.int64)
+    return [g.tobytes() + d.tobytes() for g, d in zip(grid, decade, strict=True)]
+
+
 def _group(features: list[np.ndarray], n: int) -> np.ndarray:
     """Partition of n values: value i joins the block of the first value that agrees with it to TOL in every
-    feature. Candidates come from hashing the features on a coarse grid, then every member is checked
-    against its block's first value at TOL (a grid cell never merges values that differ by more)."""
+    feature (see _close). Only values with equal hash keys are compared; near-equal values whose keys differ
+    (rounding at a cell boundary) stay apart: a finer partition, still exact."""
     feats = np.concatenate([m.reshape(n, -1) for m in features], axis=1)
-    grid = np.round(feats * 1e9).astype(np.int64)
     seen: dict[bytes, int] = {}
-    cand = [seen.setdefault(row.tobytes(), len(seen)) for row in grid]
+    cand = [seen.setdefault(key, len(seen)) for key in _keys(feats)]
     part = np.full(n, -1, dtype=np.int64)
     reps: list[int] = []
     for i in range(n):
         for b, r in enumerate(reps):
-            if cand[r] == cand[i] and np.max(np.abs(feats[i] - feats[r]), initial=0.0) <= TOL:
+            if cand[r] == cand[i] and _close(feats[i], feats[r]):
                 part[i] = b
                 break
         else:
@@ -123,15 +140,18 @@ def _group(features: list[np.ndarray], n: int) -> np.ndarray:
 def lump(mdp: FactoredMDP) -> Lumping:
     """The coarsest per-variable lumping of `mdp` and the lumped MDP (see the module docstring)."""
     m = len(mdp.sizes)
-    costs = [_cost_features(mdp, v) for v in range(m)]
-    parts = [np.zeros(n, dtype=np.int64) for n in mdp.sizes]
+    # start from the partition the costs induce (compared once), then refine by the factors until stable
+    parts = []
+    for v, n in enumerate(mdp.sizes):
+        costs = _cost_features(mdp, v)
+        parts.append(_group(costs, n) if costs and n > 1 else np.zeros(n, dtype=np.int64))
     changed = True
     while changed:
         changed = False
         for v in range(m):
             if mdp.sizes[v] == 1:
                 continue
-            new = _group(costs[v] + _factor_features(mdp, parts, v), mdp.sizes[v])
+            new = _group(_factor_features(mdp, parts, v), mdp.sizes[v])
             if new.max() != parts[v].max():  # refinement only (the old block is part of the signature)
                 parts[v], changed = new, True
     reps = [np.array([int(np.flatnonzero(p == b)[0]) for b in range(int(p.max()) + 1)], dtype=np.intp) for p in parts]

@@ -138,3 +138,19 @@ def test_any_planted_partition_is_found_and_exact(labels: list[int], seed: int) 
     res = FactoredSolver(mdp).solve()
     assert res.iterations == it_exp
     assert np.max(np.abs(expand(res.values, mdp.sizes) - v_exp)) < 1e-9
+
+
+def test_small_cost_differences_next_to_a_huge_cost_are_not_lumped() -> None:
+    """The tolerance is per entry: costs 0, 1e-4 and 2e-4 stay apart although another state costs 1e9."""
+    rng = np.random.default_rng(3)
+    sizes = (3, 2)
+    x, y = 0, 1
+    cost = np.array([0.0, 1e-4, 2e-4])[:, None] + np.array([0.0, 1e9])[None, :]
+    facs = (Factor(x, _cpt(rng, (3,), 3), (x,)), Factor(y, _cpt(rng, (2,), 2), (y,)))
+    mdp = FactoredMDP(("x", "y"), sizes, ("a",), (facs,), (cost,), 0.9, 1e-3)
+    assert len(set(lump(mdp).blocks[0].tolist())) == 3
+    v_exp, it_exp = explicit_vi(mdp, explicit_matrices(mdp))
+    res = FactoredSolver(mdp).solve()
+    assert res.iterations == it_exp
+    assert np.max(np.abs(expand(res.values, sizes) - v_exp)) < 1e-3  # values about 1e10, threshold 1e-3
+    assert np.all(np.diff(expand(res.values, sizes).reshape(sizes)[:, 0]) < 0)  # three distinct values kept

@@ -143,6 +143,20 @@ def test_invalid_descriptions_are_refused() -> None:
     cyc[0] = Factor(0, _cpt(np.random.default_rng(0), (3, 4), 3), (0,), (2,))  # x0' <- x2' <- x0'
     with pytest.raises(ValueError, match="cycle"):
         FactoredMDP(mdp.names, mdp.sizes, mdp.actions[:1], (tuple(cyc),), mdp.cost[:1], 0.9, 1e-9)
+    twice = facs.copy()
+    twice[0] = Factor(0, _cpt(np.random.default_rng(0), (3, 3), 3), (0, 0))
+    with pytest.raises(ValueError, match="listed twice"):
+        FactoredMDP(mdp.names, mdp.sizes, mdp.actions[:1], (tuple(twice),), mdp.cost[:1], 0.9, 1e-9)
+    nan = facs.copy()
+    table = _cpt(np.random.default_rng(0), (3, 2), 3)
+    table[1, 0] = np.nan
+    nan[0] = Factor(0, table, (0, 1))
+    with pytest.raises(ValueError, match="finite"):
+        FactoredMDP(mdp.names, mdp.sizes, mdp.actions[:1], (tuple(nan),), mdp.cost[:1], 0.9, 1e-9)
+    inf_cost = mdp.cost[0].copy()
+    inf_cost.flat[0] = np.inf
+    with pytest.raises(ValueError, match="finite"):
+        FactoredMDP(mdp.names, mdp.sizes, mdp.actions[:1], mdp.factors[:1], (inf_cost,), 0.9, 1e-9)
 
 
 def test_split_terms_that_end_in_different_layouts() -> None:
