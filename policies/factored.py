@@ -14,8 +14,10 @@ explicit cross-checks test the solver's contractions rather than the model twice
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -37,6 +39,19 @@ class Factor:
     def deterministic(self) -> bool:
         """True for an integer table (a map), False for a probability table."""
         return self.table.dtype.kind in "iu"
+
+    @cached_property
+    def max_nonzeros(self) -> int:
+        """The largest number of possible next values in one row (1 for a map); planning asks often."""
+        if self.deterministic:
+            return 1
+        return int(np.max(np.count_nonzero(self.table.reshape(-1, self.table.shape[-1]), axis=1)))
+
+    @cached_property
+    def as_map(self) -> np.ndarray:
+        """The factor as an integer map: the table itself, or the one next value of each CPT row
+        (meaningful when max_nonzeros is 1)."""
+        return self.table if self.deterministic else np.argmax(self.table, axis=-1).astype(np.intp)
 
 
 @dataclass
@@ -132,11 +147,7 @@ class FactoredMDP:
         """(S, an upper bound on the number of nonzeros of all P_a together) for export size checks."""
         total = 0
         for facs in self.factors:
-            nnz = 1
-            for f in facs:
-                if not f.deterministic:
-                    nnz *= int(np.max(np.count_nonzero(f.table.reshape(-1, f.table.shape[-1]), axis=1)))
-            total += nnz
+            total += math.prod(f.max_nonzeros for f in facs)
         return self.n_states, self.n_states * total
 
     def distribution(self, a: int, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -234,9 +234,6 @@ class _Engine:
         self.m = len(mdp.sizes)
         self.sizes = tuple(int(s) for s in mdp.sizes)
         self.relevant = _relevant_variables(mdp)
-        self._nb: dict[int, int] = {}
-        self._maps: dict[int, np.ndarray] = {}
-        self._nb_keep: list[Factor] = []
         self.rshape = tuple(self.sizes[v] if v in self.relevant else 1 for v in range(self.m))
         self._set_order(tuple(range(self.m)))
         if split is None:
@@ -379,25 +376,9 @@ class _Engine:
         first = [k[1] for k in terms[0][1]]
         return _ActionPlan(out_terms, out_terms[0].perm, np.broadcast_shapes(*shapes), tuple(first))
 
-    def _nonzeros(self, f: Factor) -> int:
-        """Largest number of nonzeros in a CPT row (1 for a map); cached, planning asks often."""
-        nb = self._nb.get(id(f))
-        if nb is None:
-            nb = 1 if f.deterministic else int(np.max(np.count_nonzero(f.table.reshape(-1, f.table.shape[-1]), axis=1)))
-            self._nb[id(f)] = nb
-            self._nb_keep.append(f)  # keeps id(f) unique while cached
-        return nb
-
-    def _det_table(self, f: Factor) -> np.ndarray:
-        """A CPT with one nonzero per row as the map it is (cached)."""
-        t = self._maps.get(id(f))
-        if t is None:
-            t = self._maps[id(f)] = np.argmax(f.table, axis=-1).astype(np.intp)
-            self._nb_keep.append(f)
-        return t
-
-    def _is_det(self, f: Factor) -> bool:
-        return self._nonzeros(f) <= 1
+    @staticmethod
+    def _is_det(f: Factor) -> bool:
+        return f.max_nonzeros <= 1
 
     def _new_axes(self, layout: list[Key], f: Factor) -> list[Key]:
         new = [("c", p) for p in f.parents if ("c", p) not in layout]
@@ -510,10 +491,10 @@ class _Engine:
             return layout
         size = self.sizes[v]
         table = f.table
-        nb = self._nonzeros(f)
+        nb = f.max_nonzeros
         det = nb <= 1
-        if det and not f.deterministic:
-            table = self._det_table(f)
+        if det:
+            table = f.as_map
         # identity map onto a current axis not yet present: pure relabel, no data movement
         if (
             det
@@ -781,45 +762,35 @@ class FactoredSolver:
         """Whether the engine uses the low-rank split."""
         return self.engine.split
 
-    def _expand(self, arr: np.ndarray) -> np.ndarray:
-        return self.lumping.expand(arr) if self.lumping else arr
-
-    def _lumped(self, values: np.ndarray) -> np.ndarray | None:
-        """`values` at the representative states if they are constant on every block, else None."""
+    def _route(self, values: np.ndarray) -> tuple[_Engine, np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+        """The engine to ask about `values`, the values as it takes them, and how its answer comes back: the
+        lumped engine when the values are constant on every block (solver outputs are), else the unlumped
+        one (lazily built), which gives the exact answer for any input."""
         full = np.broadcast_to(values, self.rshape)
         if self.lumping is None:
-            return full
+            return self.engine, full, lambda arr: arr
         red = self.lumping.reduce(full)
         small = red[tuple(slice(None) if e > 1 else slice(0, 1) for e in self.engine.rshape)]
-        if not np.array_equal(np.broadcast_to(self.lumping.expand(small), self.rshape), full):
-            return None
-        return small
-
-    def _fallback(self) -> _Engine:
+        if np.array_equal(np.broadcast_to(self.lumping.expand(small), self.rshape), full):
+            return self.engine, small, self.lumping.expand
         if self._plain is None:
             self._plain = _Engine(self.mdp, self._split_arg)
-        return self._plain
+        return self._plain, full, lambda arr: arr
 
     def expected_next(self, a: int, values: np.ndarray) -> np.ndarray:
         """E[V(s') | s, a] in broadcast form for V of shape `rshape`."""
-        small = self._lumped(values)
-        if small is None:
-            return self._fallback().expected_next(a, values)
-        return self._expand(self.engine.expected_next(a, small))
+        engine, v, back = self._route(values)
+        return back(engine.expected_next(a, v))
 
     def q_action(self, a: int, values: np.ndarray) -> np.ndarray:
         """Q(s, a) = -J(s, a) + gamma * E[V(s')] (eq. 18), broadcast form over the relevant variables."""
-        small = self._lumped(values)
-        if small is None:
-            return self._fallback().q_action(a, values)
-        return self._expand(self.engine.q_action(a, small))
+        engine, v, back = self._route(values)
+        return back(engine.q_action(a, v))
 
     def bellman(self, values: np.ndarray) -> np.ndarray:
         """One value-iteration step V <- max_a Q(., a) (eq. 10), broadcast form of shape `rshape`."""
-        small = self._lumped(values)
-        if small is None:
-            return self._fallback().bellman(values)
-        return np.ascontiguousarray(np.broadcast_to(self._expand(self.engine.bellman(small)), self.rshape))
+        engine, v, back = self._route(values)
+        return np.ascontiguousarray(np.broadcast_to(back(engine.bellman(v)), self.rshape))
 
     def max_iterations(self) -> int:
         """Iteration cap from ||V_{t+1} - V_t|| <= gamma^t max|J| (a safety net, never reached normally)."""
@@ -837,21 +808,21 @@ class FactoredSolver:
         With `extrapolate`, stop instead when the MacQueen/Porteus bounds are closer than the threshold
         and return their midpoint (an option; the default is the paper's rule)."""
         res = self.engine.solve(progress, extrapolate, max_iter)
-        values = np.ascontiguousarray(np.broadcast_to(self._expand(res.values), self.rshape))
+        values = self.lumping.expand(res.values) if self.lumping else res.values
+        values = np.ascontiguousarray(np.broadcast_to(values, self.rshape))
         return SolveResult(values, res.iterations, res.residual, res.seconds, res.converged)
 
     def q_table(self, values: np.ndarray) -> np.ndarray:
         """Q(s, a) for every state and action (eq. 18) as an (S, A) array."""
-        cols = [expand(self.q_action(a, values), self.sizes) for a in range(len(self.mdp.actions))]
+        engine, v, back = self._route(values)  # one block check for all actions
+        cols = [expand(back(engine.q_action(a, v)), self.sizes) for a in range(len(self.mdp.actions))]
         return np.stack(cols, axis=1)
 
     def greedy(self, values: np.ndarray, prefer: Sequence[int] | None = None) -> np.ndarray:
         """Greedy policy (eq. 12) in broadcast form; ties (TIE_RTOL) go to the first of `prefer` (default
         action order)."""
-        small = self._lumped(values)
-        if small is None:
-            return self._fallback().greedy(values, prefer)
-        return np.ascontiguousarray(np.broadcast_to(self._expand(self.engine.greedy(small, prefer)), self.rshape))
+        engine, v, back = self._route(values)
+        return np.ascontiguousarray(np.broadcast_to(back(engine.greedy(v, prefer)), self.rshape))
 
 
 def greedy_from_q(q: np.ndarray, prefer: Sequence[int] | None = None) -> np.ndarray:
