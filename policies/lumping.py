@@ -9,8 +9,8 @@ values fixed, they are indistinguishable to value iteration:
   * v's own factor therefore sends i and j to each block of v with the same total probability.
 
 This is the classic lumpability condition of a Markov chain (Kemeny and Snell), applied per action and
-per variable of a factored MDP; the coarsest such partition is found by refinement from one block per
-variable until nothing changes. If V_t is constant on blocks, so is V_{t+1} = T V_t, and from V_0 = 0 the
+per variable of a factored MDP; the partition is found by refinement, from the one the costs induce
+until nothing changes. If V_t is constant on blocks, so is V_{t+1} = T V_t, and from V_0 = 0 the
 value iteration of the lumped MDP produces exactly the iterates of the original one on the lumped states:
 same values, same residuals (eq. 11), same iterations, same greedy policy (eq. 12). Nothing here knows
 the UAV problem: in the paper's level 1 it finds that the 18 fault indices act as four blocks.
@@ -65,11 +65,10 @@ def _indicator(part: np.ndarray) -> np.ndarray:
     return ind
 
 
-def _aggregate(f: Factor, part: np.ndarray) -> np.ndarray:
-    """A factor's table with its own variable's values replaced by blocks (block ids, or summed probabilities)."""
-    if f.deterministic:
-        return part[f.table].astype(np.float64)
-    return f.table @ _indicator(part)
+def _by_blocks(table: np.ndarray, deterministic: bool, part: np.ndarray) -> np.ndarray:
+    """A factor's table with its own variable's values replaced by their blocks: a map's values by block ids,
+    a CPT's probabilities summed over each block."""
+    return np.asarray(part[table], dtype=np.int64) if deterministic else table @ _indicator(part)
 
 
 def _features(arr: np.ndarray, v: int) -> np.ndarray:
@@ -94,7 +93,7 @@ def _factor_features(mdp: FactoredMDP, parts: list[np.ndarray], v: int) -> list[
             if v not in keys or ident in seen:
                 continue
             seen.add(ident)
-            t = _aggregate(f, parts[f.var])
+            t = _by_blocks(f.table, f.deterministic, parts[f.var]).astype(np.float64)
             out += [_features(t, ax) for ax, p in enumerate(keys) if p == v]
     return out
 
@@ -138,7 +137,8 @@ def _group(features: list[np.ndarray], n: int) -> np.ndarray:
 
 
 def lump(mdp: FactoredMDP) -> Lumping:
-    """The coarsest per-variable lumping of `mdp` and the lumped MDP (see the module docstring)."""
+    """The per-variable lumping of `mdp` (the coarsest, but for values a hash grid line keeps apart: see
+    _group) and the lumped MDP (see the module docstring)."""
     m = len(mdp.sizes)
     # start from the partition the costs induce (compared once), then refine by the factors until stable
     parts = []
@@ -178,5 +178,5 @@ def _lump_factor(f: Factor, parts: list[np.ndarray], reps: list[np.ndarray]) -> 
     for ax, p in enumerate((*f.parents, *f.next_parents)):
         if len(reps[p]) < len(parts[p]):
             t = np.take(t, reps[p], axis=ax)
-    table = np.asarray(parts[f.var][t], dtype=np.int64) if f.deterministic else t @ _indicator(parts[f.var])
+    table = _by_blocks(t, f.deterministic, parts[f.var])
     return Factor(f.var, np.array(table, order="C"), f.parents, f.next_parents, f.name)  # keeps 0-d maps 0-d
