@@ -195,6 +195,28 @@ def explicit_matrices(mdp: FactoredMDP, chunk: int = 1 << 14) -> list[sp.csr_mat
     return out
 
 
+def explicit_q(gamma: float, cost: np.ndarray, mats: Sequence[sp.csr_matrix], values: np.ndarray) -> np.ndarray:
+    """Q(s, a) = -J(s, a) + gamma * (P_a V)(s) as an (S, A) array from explicit matrices (cross-checks)."""
+    return np.stack([-cost[:, a] + gamma * (mats[a] @ values) for a in range(len(mats))], axis=1)
+
+
+def explicit_value_iteration(
+    gamma: float, cost: np.ndarray, mats: Sequence[sp.csr_matrix], threshold: float
+) -> tuple[np.ndarray, int, float]:
+    """Plain value iteration on explicit matrices from V = 0 until the sup norm of successive iterates is
+    below `threshold` (eq. 10-11, the factored solver's rule): (values, iterations, final residual). The
+    independent reference for cross-checks and the benchmark's baseline."""
+    v = np.zeros(cost.shape[0])
+    it = 0
+    while True:
+        nv = explicit_q(gamma, cost, mats, v).max(axis=1)
+        it += 1
+        resid = float(np.abs(nv - v).max())
+        v = nv
+        if resid < threshold:
+            return v, it, resid
+
+
 def expand(values: np.ndarray, sizes: Sequence[int]) -> np.ndarray:
     """A broadcast-form array (size 1 on irrelevant axes) as a flat array of length prod(sizes)."""
     return np.ascontiguousarray(np.broadcast_to(values, tuple(sizes))).reshape(-1)

@@ -14,6 +14,7 @@ from gcs_assign.cli import main
 from policies.artifacts import solve_to_dir, uav_tie_order
 from policies.config import preset
 from policies.export import ExportError, check_exportable, export_npz, load_export
+from policies.factored import explicit_q, explicit_value_iteration
 from policies.solver import TIE_RTOL, greedy_from_q
 
 TINY = preset("tiny")
@@ -33,23 +34,6 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return out
 
 
-def _explicit_vi(gamma: float, cost: np.ndarray, mats: list, thr: float) -> tuple[np.ndarray, int]:
-    v = np.zeros(cost.shape[0])
-    it = 0
-    while True:
-        q = np.stack([-cost[:, a] + gamma * (mats[a] @ v) for a in range(len(mats))], axis=1)
-        nv = q.max(axis=1)
-        it += 1
-        resid = np.abs(nv - v).max()
-        v = nv
-        if resid < thr:  # eq. 11, the same rule as the factored solver
-            return v, it
-
-
-def _q(gamma: float, cost: np.ndarray, mats: list, v: np.ndarray) -> np.ndarray:
-    return np.stack([-cost[:, a] + gamma * (mats[a] @ v) for a in range(len(mats))], axis=1)
-
-
 @pytest.mark.parametrize("level", LEVELS)
 def test_export_layout_and_rows(tiny: dict, level: str) -> None:
     gamma, cost, mats, data = tiny[level]
@@ -67,12 +51,12 @@ def test_export_layout_and_rows(tiny: dict, level: str) -> None:
 @pytest.mark.parametrize("level", LEVELS)
 def test_factored_equals_own_explicit_vi(tiny: dict, level: str) -> None:
     gamma, cost, mats, data = tiny[level]
-    v, it = _explicit_vi(gamma, cost, mats, TINY.threshold)
+    v, it, _ = explicit_value_iteration(gamma, cost, mats, TINY.threshold)
     # same iterate sequence from V0 = 0: same iteration count, values equal up to rounding
     assert it == tiny["manifest"]["levels"][level]["iterations"]
     assert np.max(np.abs(v - data["values"])) < 1e-6
     prefer = uav_tie_order(TINY.k) if level == "uav" else None
-    assert np.array_equal(greedy_from_q(_q(gamma, cost, mats, v), prefer), data["policy"])
+    assert np.array_equal(greedy_from_q(explicit_q(gamma, cost, mats, v), prefer), data["policy"])
 
 
 class _FixedIterations(mdptoolbox.mdp.ValueIteration):
@@ -98,7 +82,7 @@ def test_mdptoolbox_agrees(tiny: dict, level: str, monkeypatch: pytest.MonkeyPat
     v = np.asarray(vi.V)
     # identical iterates up to floating-point summation order: 1e-6 is far above rounding (values ~1e3..1e4)
     assert np.max(np.abs(v - data["values"])) < 1e-6
-    q = _q(gamma, cost, mats, np.asarray(data["values"]))
+    q = explicit_q(gamma, cost, mats, np.asarray(data["values"]))
     best = q.max(axis=1)
     chosen = q[np.arange(len(best)), np.asarray(vi.policy)]
     # mdptoolbox breaks ties by first index, ours prefer `continue` at level 1: every choice is optimal
@@ -111,7 +95,7 @@ def test_mdptoolbox_agrees(tiny: dict, level: str, monkeypatch: pytest.MonkeyPat
 def test_bellman_residual_of_saved_values(tiny: dict, level: str) -> None:
     gamma, cost, mats, data = tiny[level]
     v = np.asarray(data["values"])
-    tv = _q(gamma, cost, mats, v).max(axis=1)
+    tv = explicit_q(gamma, cost, mats, v).max(axis=1)
     assert np.max(np.abs(tv - v)) < TINY.threshold
 
 

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from policies.config import preset
-from policies.factored import Factor, FactoredMDP, expand, explicit_matrices
+from policies.factored import Factor, FactoredMDP, expand, explicit_matrices, explicit_q
 from policies.lumping import lump
 from policies.solver import FactoredSolver, greedy_from_q
 from policies.uav import build_uav
@@ -82,7 +82,7 @@ def test_planted_blocks_are_found_and_solved_exactly(seed: int) -> None:
     assert res.iterations == it_exp
     values = expand(res.values, mdp.sizes)
     assert np.max(np.abs(values - v_exp)) < 1e-9
-    q_exp = np.stack([-mdp.full_cost(a) + mdp.gamma * (m @ v_exp) for a, m in enumerate(explicit_matrices(mdp))], 1)
+    q_exp = explicit_q(mdp.gamma, mdp.cost_matrix(), explicit_matrices(mdp), v_exp)
     assert np.array_equal(expand(solver.greedy(res.values), mdp.sizes), greedy_from_q(q_exp))
     assert np.max(np.abs(solver.q_table(res.values) - q_exp)) < 1e-8
 

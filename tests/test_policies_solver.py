@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from policies.factored import Factor, FactoredMDP, expand, explicit_matrices
+from policies.factored import Factor, FactoredMDP, expand, explicit_matrices, explicit_q, explicit_value_iteration
 from policies.solver import FactoredSolver, greedy_from_q
 
 
@@ -74,17 +74,8 @@ def random_mdp(seed: int) -> FactoredMDP:
 
 def explicit_vi(mdp: FactoredMDP, mats: list[sp.csr_matrix]) -> tuple[np.ndarray, int]:
     """Plain sparse value iteration with the same stopping rule (eq. 11) and V0 = 0."""
-    cost = mdp.cost_matrix()
-    v = np.zeros(mdp.n_states)
-    it = 0
-    while True:
-        q = np.stack([-cost[:, a] + mdp.gamma * (mats[a] @ v) for a in range(len(mats))], axis=1)
-        nv = q.max(axis=1)
-        it += 1
-        done = np.abs(nv - v).max() < mdp.threshold
-        v = nv
-        if done:
-            return v, it
+    v, it, _ = explicit_value_iteration(mdp.gamma, mdp.cost_matrix(), mats, mdp.threshold)
+    return v, it
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -104,8 +95,7 @@ def test_factored_equals_explicit(seed: int, split: bool | None) -> None:
     # the variable nothing depends on is reduced away, exactly
     assert solver.rshape[4] == 1
     # Q table and greedy policy agree with the explicit computation
-    cost = mdp.cost_matrix()
-    q_exp = np.stack([-cost[:, a] + mdp.gamma * (mats[a] @ v) for a in range(len(mats))], axis=1)
+    q_exp = explicit_q(mdp.gamma, mdp.cost_matrix(), mats, v)
     assert np.max(np.abs(solver.q_table(res.values) - q_exp)) < 1e-8
     pol = expand(solver.greedy(res.values), mdp.sizes)
     assert np.array_equal(pol, greedy_from_q(q_exp))

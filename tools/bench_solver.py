@@ -25,7 +25,7 @@ import numpy as np
 from policies._blas import blas_threads
 from policies.artifacts import solve_model, uav_tie_order
 from policies.config import Model, preset
-from policies.factored import expand, explicit_matrices
+from policies.factored import expand, explicit_matrices, explicit_q, explicit_value_iteration
 from policies.solver import FactoredSolver, greedy_from_q
 from policies.uav import build_uav
 
@@ -44,19 +44,9 @@ def explicit_worker(preset_name: str, out: Path) -> None:
     cost = mdp.cost_matrix()
     build = time.perf_counter() - t0
     t0 = time.perf_counter()
-    v = np.zeros(mdp.n_states)
-    it = 0
-    while True:
-        q = np.stack([-cost[:, a] + mdp.gamma * (mats[a] @ v) for a in range(len(mats))], axis=1)
-        nv = q.max(axis=1)
-        it += 1
-        resid = float(np.abs(nv - v).max())
-        v = nv
-        if resid < mdp.threshold:
-            break
+    v, it, resid = explicit_value_iteration(mdp.gamma, cost, mats, mdp.threshold)
     vi = time.perf_counter() - t0
-    q = np.stack([-cost[:, a] + mdp.gamma * (mats[a] @ v) for a in range(len(mats))], axis=1)
-    policy = greedy_from_q(q, uav_tie_order(model.k))
+    policy = greedy_from_q(explicit_q(mdp.gamma, cost, mats, v), uav_tie_order(model.k))
     np.savez(out, values=v, policy=policy)
     info = {
         "build_seconds": build,
