@@ -16,15 +16,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gcs_assign import telemetry
+from gcs_assign.autopilot import Autopilot, for_heartbeat
 from gcs_assign.decide import Decision, UavInput, decide, preference_names
 from gcs_assign.estimation.vehicle import EstimateSnapshot, VehicleEstimate
 from gcs_assign.goals import PRIORITY_NAMES, GoalBook, GoalEvent
 from gcs_assign.journal import Journal
-from gcs_assign.link import FrameInfo, Link
+from gcs_assign.mavlink.commands import Sequence
+from gcs_assign.mavlink.link import FrameInfo, Link
+from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionUpload, waypoint_items
 from gcs_assign.mission import Mission
 from gcs_assign.sweep import lawnmower
-from gcs_assign.uploader import MissionDownload, MissionUpload, waypoint_items
-from gcs_assign.vehicle_cmd import CommandTracker, Sequence, cmd_land, launch_sequence, rtl_sequence
 
 log = logging.getLogger("gcs_assign.station")
 
@@ -71,6 +72,7 @@ class VehicleSlot:
     boot_s: float | None = None
     preference: str = "none"
     bids: dict[str, float] = field(default_factory=dict)
+    autopilot: Autopilot = field(default_factory=lambda: for_heartbeat(None))  # set from its HEARTBEAT
 
 
 class Station:
@@ -116,6 +118,8 @@ class Station:
         self.uploads = {"ok": 0, "failed": 0, "retried": 0}
         self.achievements: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
+        # Called with each event dict as it happens (the console printer of `run`/`demo`; docs/station.md).
+        self.listeners: list[Callable[[dict[str, Any]], None]] = []
         self.started = clock()
         self._pending: list[str] = []
         self._dirty: set[int] = set()  # vehicles heard from since the last event detection
@@ -166,11 +170,16 @@ class Station:
 
     # ------------------------------------------------------------------ events & logging
 
-    def _event(self, level: str, text: str, **data: Any) -> None:
-        self.events.append({"sim": self.sim_time, "level": level, "text": text, **data})
+    def _event(self, level: str, text: str, kind: str = "info", **data: Any) -> None:
+        """Record one station event. `kind` names what happened for listeners: decision, goal, upload,
+        upload_failed, vehicle_lost, vehicle_back, fault, refused, warning, info (docs/station.md)."""
+        ev = {"sim": self.sim_time, "level": level, "kind": kind, "text": text, **data}
+        self.events.append(ev)
         log.log(logging.WARNING if level in ("WARN", "ERROR") else logging.INFO, text)
         if self.runlog is not None:
             self.runlog.log_event(text, level=level)
+        for listener in self.listeners:
+            listener(ev)
 
     def _journal(self, kind: str, **data: Any) -> None:
         if self.journal is not None:
@@ -183,7 +192,14 @@ class Station:
         self._journal("goal", goal=ev.goal, priority=ev.priority, reason=ev.reason)
         if self.runlog is not None:
             self.runlog.log_goal(ev.goal, ev.priority, ev.reason == "achieved")
-        self._event("INFO", f"goal {ev.goal} -> {PRIORITY_NAMES[ev.priority]} ({ev.reason})")
+        self._event(
+            "INFO",
+            f"goal {ev.goal} -> {PRIORITY_NAMES[ev.priority]} ({ev.reason})",
+            kind="goal",
+            goal=ev.goal,
+            priority=PRIORITY_NAMES[ev.priority],
+            reason=ev.reason,
+        )
 
     # ------------------------------------------------------------------ operator API (any thread)
 
@@ -289,6 +305,8 @@ class Station:
                     self._restart_task(slot, now, "vehicle rebooted")
             if vs is not None:
                 slot.boot_s = vs
+            if isinstance(reading, telemetry.Heartbeat) and reading.kind == "autopilot":
+                slot.autopilot = for_heartbeat(reading.autopilot)
             slot.est.ingest(reading, now, vs)
             return
         if mtype == "STATUSTEXT":
@@ -358,7 +376,9 @@ class Station:
                     self._pending.append(f"uav{s.sysid}:{name}")
                     if name in ("fault", "available"):
                         self._journal(name, sysid=s.sysid, before=a, after=b)
-                        self._event("INFO", f"uav{s.sysid} {name}: {a} -> {b}")
+                        kind = "fault" if name == "fault" else ("vehicle_back" if b else "vehicle_lost")
+                        self._event("INFO", f"uav{s.sysid} {name}: {a} -> {b}", kind=kind, sysid=s.sysid,
+                                    before=a, after=b)  # fmt: skip
 
     def _can_decide(self, now: float) -> bool:
         if self._reread or any(s.task is not None and s.task.kind == "resume" for s in self.vehicles.values()):
@@ -403,8 +423,13 @@ class Station:
             self.runlog.log_decision(self.epoch, trigger, d.inputs(), new)
         old = self.assignment
         self.assignment = new
-        if new != old:
-            self._event("INFO", f"decision {self.epoch} ({trigger}): assignment {list(old)} -> {list(new)}")
+        goals_before = list(self.goals.priorities)
+        self._event(
+            "INFO",
+            f"decision {self.epoch} ({trigger}): goals {goals_before}, assignment {list(old)} -> {list(new)}",
+            kind="decision", epoch=self.epoch, trigger=trigger, goals=goals_before, assignment=list(new),
+            previous=list(old),
+        )  # fmt: skip
         for s in slots:
             if new[s.index] != old[s.index] or (s.task is None and new[s.index] > 0):
                 self._actuate(s, new[s.index], d.preferences[s.index], now)
@@ -429,8 +454,7 @@ class Station:
         self._event("WARN", f"uav{s.sysid}: {task.kind.upper()} failed (attempt {task.attempts}): {task.seq.error}")
         snap = s.last_snapshot or s.est.snapshot(now)
         if task.kind == "rtl" and "TIMEOUT" not in result and snap.landed is False:
-            seq = Sequence([CommandTracker(s.sysid, cmd_land(), 1, gcs_sysid=self.link.sysid,
-                                           gcs_compid=self.link.compid)], name="land")  # fmt: skip
+            seq = s.autopilot.land_sequence(s.sysid, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
             s.task = Task("land", 0, seq, attempts=task.attempts)
             self.link.send_many(s.sysid, seq.start(now))
             self._event("WARN", f"uav{s.sysid}: LAND where it is (RTL refused)")
@@ -452,7 +476,7 @@ class Station:
         # Landed at base and wanting serv/charge: RTL there is the request (docs/station.md).
         at_base_request = snap.landed is not False and snap.available and preference in ("serv", "charge")
         if flying or at_base_request:
-            seq = rtl_sequence(s.sysid, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
+            seq = s.autopilot.rtl_sequence(s.sysid, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
             s.task = Task("rtl", 0, seq, attempts=attempts)
             self.link.send_many(s.sysid, seq.start(now))
             self._event("INFO", f"uav{s.sysid}: RTL ({preference})")
@@ -471,7 +495,7 @@ class Station:
     def _start_goal(self, s: VehicleSlot, goal: int, now: float, attempts: int = 1) -> None:
         items, last, airborne = self._sweep_items(s, goal, now)
         upload = MissionUpload(s.sysid, 1, items, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
-        seq = launch_sequence(
+        seq = s.autopilot.launch_sequence(
             upload,
             s.sysid,
             s.est.vehicle.altitude_m,
@@ -594,9 +618,11 @@ class Station:
             self.runlog.log_upload(s.sysid, task.goal, len(task.items), result, retries)
         self._journal("upload", sysid=s.sysid, goal=task.goal, result=result, attempt=task.attempts)
         if ok:
-            self._event("INFO", f"uav{s.sysid}: goal {task.goal} mission uploaded and started")
+            self._event("INFO", f"uav{s.sysid}: goal {task.goal} mission uploaded and started", kind="upload",
+                        sysid=s.sysid, goal=task.goal)  # fmt: skip
             return
-        self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}")
+        self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}",
+                    kind="upload_failed", sysid=s.sysid, goal=task.goal, result=result)  # fmt: skip
         seq = task.seq
         snap = s.last_snapshot or s.est.snapshot(now)
         if getattr(seq, "failed_step_name", None) in ("takeoff", "arm") and snap.landed is False:

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink import mavutil
 
-from gcs_assign.link import (
+from gcs_assign.mavlink.link import (
     FrameInfo,
     Link,
     LinkError,

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs_assign.link import mavlink
-from gcs_assign.uploader import (
+from gcs_assign.mavlink.link import mavlink
+from gcs_assign.mavlink.mission_transfer import (
     MissionClear,
     MissionDownload,
     MissionItem,

@@ -6,9 +6,7 @@ from typing import Any
 
 import pytest
 
-from gcs_assign.link import mavlink
-from gcs_assign.uploader import MissionUpload, waypoint_items
-from gcs_assign.vehicle_cmd import (
+from gcs_assign.mavlink.commands import (
     COPTER_MODES,
     CommandTracker,
     Pause,
@@ -27,6 +25,8 @@ from gcs_assign.vehicle_cmd import (
     mode_number,
     result_name,
 )
+from gcs_assign.mavlink.link import mavlink
+from gcs_assign.mavlink.mission_transfer import MissionUpload, waypoint_items
 
 GCS = (254, 191)
 

@@ -2,7 +2,7 @@
 require / bad signature / replay rejection with counters, the far-future forgery guard, CLI and scenario.
 
 The other side of every wire check is independent of sitl_mock: plain pymavlink (its own signing), and the
-station's verifier (gcs_assign.signing) for interoperability.
+station's verifier (gcs_assign.mavlink.signing) for interoperability.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_mock_support import Gcs
 
-from gcs_assign import signing as station_signing
+from gcs_assign.mavlink import signing as station_signing
 from sitl_mock import Fleet
 from sitl_mock.cli import _status_line, main
 from sitl_mock.scenario import ScenarioError, load_scenario

@@ -20,9 +20,8 @@ from hypothesis import strategies as st
 
 from gcs_assign import telemetry
 from gcs_assign.estimation.vehicle import VehicleEstimate
-from gcs_assign.link import Link, MemoryTransport, mavlink
-from gcs_assign.mission import default_mission
-from gcs_assign.signing import (
+from gcs_assign.mavlink.link import Link, MemoryTransport, mavlink
+from gcs_assign.mavlink.signing import (
     BAD_SIGNATURE,
     SIGNED,
     SigningConfig,
@@ -30,6 +29,7 @@ from gcs_assign.signing import (
     mavlink_timestamp,
     sign_frame,
 )
+from gcs_assign.mission import default_mission
 
 KEY = bytes(range(32))
 MISSION = default_mission()

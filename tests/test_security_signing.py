@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from gcs_assign.link import Link, MemoryTransport, mavlink
-from gcs_assign.signing import (
+from gcs_assign.mavlink.link import Link, MemoryTransport, mavlink
+from gcs_assign.mavlink.signing import (
     BAD_SIGNATURE,
     REASON_AHEAD,
     REASON_BEHIND,
@@ -144,7 +144,7 @@ def test_group_or_world_readable_key_file_warns(tmp_path: Any, caplog: pytest.Lo
     p = tmp_path / "k.bin"
     p.write_bytes(KEY)
     p.chmod(0o644)
-    with caplog.at_level("WARNING", logger="gcs_assign.signing"):
+    with caplog.at_level("WARNING", logger="gcs_assign.mavlink.signing"):
         assert load_key(p) == KEY
     assert any("chmod 600" in r.getMessage() for r in caplog.records)
     assert KEY.hex() not in caplog.text

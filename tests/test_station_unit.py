@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs_assign.link import Link, MemoryTransport
+from gcs_assign.mavlink.link import Link, MemoryTransport
 from gcs_assign.mission import default_mission
 from gcs_assign.station import Station
 

@@ -25,7 +25,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs_assign.decide import UavInput, decide
-from gcs_assign.link import Link, MemoryTransport
+from gcs_assign.mavlink.link import Link, MemoryTransport
 from gcs_assign.mission import default_mission, parse_mission
 from gcs_assign.provision import obtain_policies
 from gcs_assign.station import Station

@@ -91,7 +91,7 @@ def open_station(
 ) -> Iterator[Running]:
     """Build the station from CLI arguments; closes link, log, journal and control server on exit."""
     from gcs_assign.journal import Journal, JournalError
-    from gcs_assign.link import Link, LinkError
+    from gcs_assign.mavlink.link import Link, LinkError
     from gcs_assign.mission import MissionError, default_mission, load_mission
     from gcs_assign.provision import ProvisionError, obtain_policies
     from gcs_assign.station import Station
@@ -102,7 +102,7 @@ def open_station(
     if getattr(args, "require_signing", False) and not getattr(args, "signing_key", None):
         raise CommandError("--require-signing needs --signing-key FILE")
     if getattr(args, "signing_key", None):
-        from gcs_assign.signing import SigningConfig, SigningError, load_key
+        from gcs_assign.mavlink.signing import SigningConfig, SigningError, load_key
 
         try:
             signing = SigningConfig(load_key(args.signing_key), require=bool(args.require_signing))

@@ -1,6 +1,6 @@
 """COMMAND_LONG builders, a pure COMMAND_ACK tracker with retries, and a Sequence of steps (upload, mode, arm, ...).
 
-Same driving pattern as gcs_assign.uploader: start(now), on_message(msg, now), tick(now) return messages to send to
+Same driving pattern as mavlink.mission_transfer: start(now), on_message(msg, now), tick(now) return messages to send to
 the target vehicle; .state is idle/running/done/failed with .error, .result and .retries. See docs/link.md.
 """
 
@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from gcs_assign.link import DEFAULT_COMPID, DEFAULT_SYSID, mavlink
+from gcs_assign.mavlink.link import DEFAULT_COMPID, DEFAULT_SYSID, mavlink
 
 CMD_TIMEOUT_S = 1.0
 CMD_RETRIES = 3

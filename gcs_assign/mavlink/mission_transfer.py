@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-from gcs_assign.link import DEFAULT_COMPID, DEFAULT_SYSID, mavlink
+from gcs_assign.mavlink.link import DEFAULT_COMPID, DEFAULT_SYSID, mavlink
 
 ACK_TIMEOUT_S = 1.5
 ITEM_TIMEOUT_S = 0.25

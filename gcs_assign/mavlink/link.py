@@ -3,7 +3,7 @@
 The Link parses every frame itself (one pymavlink parser per datagram or per stream peer), so each frame is
 attributed to the address it came from, and it writes each vehicle's traffic to that vehicle's pinned address only.
 See docs/link.md for the behaviour and the hooks the reliability/security layer uses; with `signing=` the Link signs
-every outgoing frame and verifies incoming ones itself (gcs_assign.signing, docs/security.md).
+every outgoing frame and verifies incoming ones itself (gcs_assign.mavlink.signing, docs/security.md).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs_assign.signing import (
+from gcs_assign.mavlink.signing import (
     REASON_AHEAD,
     REASON_BEHIND,
     REPLAY,
