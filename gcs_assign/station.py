@@ -23,7 +23,7 @@ from gcs_assign.goals import PRIORITY_NAMES, GoalBook, GoalEvent
 from gcs_assign.journal import Journal
 from gcs_assign.mavlink.commands import Sequence
 from gcs_assign.mavlink.link import FrameInfo, Link
-from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionUpload, waypoint_items
+from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionUpload
 from gcs_assign.mission import Mission
 from gcs_assign.sweep import lawnmower
 
@@ -489,7 +489,7 @@ class Station:
         region = self.mission.region(self.mission.goal(goal).region)
         wps = lawnmower(region, v.spacing_m, v.altitude_m, start=start, end=(base.lat, base.lon))
         airborne = snap.landed is False
-        items = waypoint_items((base.lat, base.lon, 0.0), wps, v.altitude_m, takeoff=not airborne)
+        items = s.autopilot.mission_items((base.lat, base.lon, 0.0), wps, v.altitude_m, takeoff=not airborne)
         return items, len(items) - 1, airborne
 
     def _start_goal(self, s: VehicleSlot, goal: int, now: float, attempts: int = 1) -> None:

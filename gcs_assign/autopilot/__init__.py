@@ -22,6 +22,17 @@ class Autopilot(Protocol):
         """The flight mode's name (upper case, e.g. AUTO, RTL, LAND), or None when it is not known."""
         ...
 
+    def mission_items(
+        self,
+        home: tuple[float, float, float],
+        waypoints: list[tuple[float, float, float]],
+        alt_m: float,
+        *,
+        takeoff: bool,
+    ) -> list[Any]:
+        """The MISSION_ITEM_INTs of a sweep in this dialect's layout; the last one is the sweep's end."""
+        ...
+
     def launch_sequence(
         self, upload: Step, target_sysid: int, takeoff_alt_m: float, *, airborne: bool, **tracker_kw: Any
     ) -> Sequence:

@@ -6,6 +6,7 @@ from typing import Any
 
 from gcs_assign import telemetry
 from gcs_assign.mavlink.commands import CommandTracker, Sequence, Step, cmd_land, launch_sequence, rtl_sequence
+from gcs_assign.mavlink.mission_transfer import waypoint_items
 
 
 class ArduPilot:
@@ -17,6 +18,17 @@ class ArduPilot:
     def mode_name(self, mav_type: int | None, base_mode: int | None, custom_mode: int | None) -> str | None:
         """ArduCopter's mode name for custom_mode."""
         return telemetry.mode_name(telemetry.MAV_AUTOPILOT_ARDUPILOTMEGA, mav_type, custom_mode)
+
+    def mission_items(
+        self,
+        home: tuple[float, float, float],
+        waypoints: list[tuple[float, float, float]],
+        alt_m: float,
+        *,
+        takeoff: bool,
+    ) -> list[Any]:
+        """Item 0 a home placeholder (ArduPilot replaces it), then takeoff (on the ground) and the waypoints."""
+        return waypoint_items(home, waypoints, alt_m, takeoff=takeoff)
 
     def launch_sequence(
         self, upload: Step, target_sysid: int, takeoff_alt_m: float, *, airborne: bool, **tracker_kw: Any
