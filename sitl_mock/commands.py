@@ -1,38 +1,44 @@
 """Incoming messages of a mock vehicle: routing by target, COMMAND_LONG/COMMAND_INT, SET_MODE, mission.
 
-Mixed into Vehicle. Replies go to the link (and address) the request came in on.
+A component that receives the vehicle core (which it drives), its telemetry (for replies) and its stream
+table. Replies go to the link (and address) the request came in on.
 """
 
 from __future__ import annotations
 
 from collections.abc import Hashable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from sitl_mock.core import VehicleCore
 from sitl_mock.mav import ARDUPILOT_FORCE_MAGIC, COMP_AP, COMP_CAMERA, CopterMode, mavlink
 from sitl_mock.mission import RELATIVE_FRAMES
-from sitl_mock.telemetry import DEFAULT_INTERVALS
-
-if TYPE_CHECKING:
-    from sitl_mock.vehicle import Vehicle
+from sitl_mock.streams import Streams
+from sitl_mock.telemetry import Telemetry
 
 M = mavlink
 SEV = mavlink
 DUPLICATE_WINDOW_S = 0.5  # an identical command within this many wall seconds gets the cached answer
 
 
-class CommandMixin:
-    """Message dispatch and the command protocol."""
+class Commands:
+    """Message dispatch and the command protocol of one vehicle."""
 
-    def handle(self: Vehicle, msg: Any, dest: Hashable) -> None:
+    def __init__(self, core: VehicleCore, telemetry: Telemetry, streams: Streams) -> None:
+        self.v = core
+        self.tm = telemetry
+        self.streams = streams
+        self._last_cmd: tuple[Any, float, Any] | None = None
+
+    def handle(self, msg: Any, dest: Hashable) -> None:
         """Handle one decoded message that arrived on dest (the reply address)."""
-        if self.lost:
+        if self.v.lost:
             return
         tsys = getattr(msg, "target_system", None)
-        if tsys is not None and tsys not in (0, self.sysid):
+        if tsys is not None and tsys not in (0, self.v.sysid):
             return  # for another vehicle
         tcomp = getattr(msg, "target_component", None)
         mtype = msg.get_type()
-        self.counters[mtype] = self.counters.get(mtype, 0) + 1
+        self.v.counters[mtype] = self.v.counters.get(mtype, 0) + 1
         if tcomp == COMP_CAMERA:
             if mtype in ("COMMAND_LONG", "COMMAND_INT"):
                 self._camera_command(msg, dest)
@@ -40,24 +46,24 @@ class CommandMixin:
         if tcomp not in (None, 0, COMP_AP):
             return  # another component
         if mtype.startswith("MISSION_") and mtype != "MISSION_SET_CURRENT":
-            for out_dest, out in self.mission_server.handle(msg, dest, self.wall()):
-                self._send(out, out_dest)
+            for out_dest, out in self.v.mission_server.handle(msg, dest, self.v.wall()):
+                self.v.send(out, out_dest)
         elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
             self._on_command(msg, dest)
         elif mtype == "SET_MODE":
             self._on_set_mode(msg, dest)
         elif mtype == "MISSION_SET_CURRENT":
-            if not self.set_current(msg.seq):
-                self.text(SEV.MAV_SEVERITY_WARNING, f"Mission: item {msg.seq} does not exist")
+            if not self.v.set_current(msg.seq):
+                self.v.text(SEV.MAV_SEVERITY_WARNING, f"Mission: item {msg.seq} does not exist")
         elif mtype == "SET_POSITION_TARGET_GLOBAL_INT":
-            alt = msg.alt if msg.coordinate_frame in RELATIVE_FRAMES else msg.alt - self.home_alt_amsl
-            self.guided_goto(msg.lat_int / 1e7, msg.lon_int / 1e7, alt)
+            alt = msg.alt if msg.coordinate_frame in RELATIVE_FRAMES else msg.alt - self.v.home_alt_amsl
+            self.v.guided_goto(msg.lat_int / 1e7, msg.lon_int / 1e7, alt)
         elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(msg, dest)
 
-    def _on_param(self: Vehicle, msg: Any, dest: Hashable) -> None:
+    def _on_param(self, msg: Any, dest: Hashable) -> None:
         """A read-only parameter set named like ArduPilot's (PARAM_SET answers the unchanged value)."""
-        params = self.parameters()
+        params = self.v.parameters()
         names = [n for n, _ in params]
         mtype = msg.get_type()
         if mtype == "PARAM_REQUEST_LIST":
@@ -72,189 +78,179 @@ class CommandMixin:
             else:
                 return  # unknown name: ArduPilot stays silent
             if mtype == "PARAM_SET":
-                self.text(SEV.MAV_SEVERITY_WARNING, f"Param {pid} is read-only in sitl_mock")
+                self.v.text(SEV.MAV_SEVERITY_WARNING, f"Param {pid} is read-only in sitl_mock")
         for i in wanted:
             name, value = params[i]
             out = M.MAVLink_param_value_message(
                 name.encode("ascii"), float(value), M.MAV_PARAM_TYPE_REAL32, len(params), i
             )
-            self._send(out, dest)
+            self.v.send(out, dest)
 
-    def poll(self: Vehicle) -> None:
+    def poll(self) -> None:
         """Wall-clock housekeeping: mission transfer re-requests and timeouts."""
-        if self.lost:
+        if self.v.lost:
             return
-        for out_dest, out in self.mission_server.poll(self.wall()):
-            self._send(out, out_dest)
+        for out_dest, out in self.v.mission_server.poll(self.v.wall()):
+            self.v.send(out, out_dest)
 
-    def _ack(self: Vehicle, dest: Hashable, msg: Any, command: int, result: int, comp: int = COMP_AP) -> Any:
+    def _ack(self, dest: Hashable, msg: Any, command: int, result: int, comp: int = COMP_AP) -> Any:
         ack = M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self._send(ack, dest, comp)
+        self.v.send(ack, dest, comp)
         return ack
 
-    def _on_set_mode(self: Vehicle, msg: Any, dest: Hashable) -> None:
+    def _on_set_mode(self, msg: Any, dest: Hashable) -> None:
         # ArduPilot acks the SET_MODE message with a COMMAND_ACK whose command is the message id (11)
         result = self._do_set_mode(msg.base_mode, msg.custom_mode)
         self._ack(dest, msg, M.MAVLINK_MSG_ID_SET_MODE, result)
 
-    def _do_set_mode(self: Vehicle, base_mode: float, custom_mode: float) -> int:
+    def _do_set_mode(self, base_mode: float, custom_mode: float) -> int:
         if not int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return M.MAV_RESULT_UNSUPPORTED
         try:
             mode = CopterMode(int(custom_mode))
         except ValueError:
-            self.text(SEV.MAV_SEVERITY_WARNING, f"Flight mode {int(custom_mode)} not supported")
+            self.v.text(SEV.MAV_SEVERITY_WARNING, f"Flight mode {int(custom_mode)} not supported")
             return M.MAV_RESULT_FAILED
-        ok, why = self.set_mode(mode)
+        ok, why = self.v.set_mode(mode)
         if not ok:
-            self.text(SEV.MAV_SEVERITY_WARNING, why or "Flight mode change failed")
+            self.v.text(SEV.MAV_SEVERITY_WARNING, why or "Flight mode change failed")
             return M.MAV_RESULT_FAILED
         return M.MAV_RESULT_ACCEPTED
 
-    def _on_command(self: Vehicle, msg: Any, dest: Hashable) -> None:
+    def _on_command(self, msg: Any, dest: Hashable) -> None:
         is_int = msg.get_type() == "COMMAND_INT"
         if is_int:
             params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
         else:
             params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         key = (msg.get_srcSystem(), msg.get_srcComponent(), msg.command, params, is_int)
-        now = self.wall()
+        now = self.v.wall()
         last = self._last_cmd
         if last is not None and last[0] == key and now - last[1] < DUPLICATE_WINDOW_S:
             for m in last[2]:  # a duplicate (or a retry after a lost ACK): same answer, no re-run
-                self._send(m, dest)
+                self.v.send(m, dest)
             return
         result, follow = self._execute(msg.command, params, is_int, getattr(msg, "frame", 0))
         ack = self._ack(dest, msg, msg.command, result)
         self._last_cmd = (key, now, [ack, *follow])
         for m in follow:
-            self._send(m, dest)
+            self.v.send(m, dest)
 
-    def _execute(self: Vehicle, cmd: int, p: tuple, is_int: bool, frame: int) -> tuple[int, list[Any]]:
+    def _execute(self, cmd: int, p: tuple, is_int: bool, frame: int) -> tuple[int, list[Any]]:
         """Run one command: (MAV_RESULT, messages to send after the ACK)."""
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             force = round(p[1]) == ARDUPILOT_FORCE_MAGIC
-            result, why = self.arm(force) if p[0] >= 0.5 else self.disarm(force)
+            result, why = self.v.arm(force) if p[0] >= 0.5 else self.v.disarm(force)
             if why:
-                self.text(SEV.MAV_SEVERITY_CRITICAL, why)
+                self.v.text(SEV.MAV_SEVERITY_CRITICAL, why)
             return result, []
         if cmd == M.MAV_CMD_DO_SET_MODE:
             return self._do_set_mode(p[0], p[1]), []
         if cmd == M.MAV_CMD_NAV_TAKEOFF:
-            result, why = self.takeoff(float(p[6]))
+            result, why = self.v.takeoff(float(p[6]))
             if why:
-                self.text(SEV.MAV_SEVERITY_WARNING, why)
+                self.v.text(SEV.MAV_SEVERITY_WARNING, why)
             return result, []
         if cmd == M.MAV_CMD_MISSION_START:
-            if self.in_maintenance:
+            if self.v.in_maintenance:
                 return M.MAV_RESULT_TEMPORARILY_REJECTED, []
-            if not self.armed:
+            if not self.v.armed:
                 return M.MAV_RESULT_FAILED, []
-            if self._mode is CopterMode.AUTO and self.mission_state == M.MISSION_STATE_ACTIVE:
+            if self.v.copter_mode is CopterMode.AUTO and self.v.mission_state == M.MISSION_STATE_ACTIVE:
                 return M.MAV_RESULT_ACCEPTED, []
-            if self._mode is CopterMode.AUTO:
-                why = self.mode_refusal(CopterMode.AUTO)
+            if self.v.copter_mode is CopterMode.AUTO:
+                why = self.v.mode_refusal(CopterMode.AUTO)
                 if why:
-                    self.text(SEV.MAV_SEVERITY_WARNING, why)
+                    self.v.text(SEV.MAV_SEVERITY_WARNING, why)
                     return M.MAV_RESULT_FAILED, []
-                self._enter_mode(CopterMode.AUTO)
+                self.v.enter_mode(CopterMode.AUTO)
                 return M.MAV_RESULT_ACCEPTED, []
-            ok, why = self.set_mode(CopterMode.AUTO)
+            ok, why = self.v.set_mode(CopterMode.AUTO)
             if not ok:
-                self.text(SEV.MAV_SEVERITY_WARNING, why or "Mission start failed")
+                self.v.text(SEV.MAV_SEVERITY_WARNING, why or "Mission start failed")
             return (M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED), []
         if cmd in (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_LAND):
             mode = CopterMode.RTL if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH else CopterMode.LAND
-            ok, why = self.set_mode(mode)
+            ok, why = self.v.set_mode(mode)
             if not ok:
-                self.text(SEV.MAV_SEVERITY_WARNING, why or "Mode change failed")
+                self.v.text(SEV.MAV_SEVERITY_WARNING, why or "Mode change failed")
             return (M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED), []
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(int(p[0]))
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return M.MAV_RESULT_ACCEPTED, [self.msg_autopilot_version()]
+            return M.MAV_RESULT_ACCEPTED, [self.tm.msg_autopilot_version()]
         if cmd == M.MAV_CMD_GET_HOME_POSITION:
-            return M.MAV_RESULT_ACCEPTED, [self.msg_home_position()]
+            return M.MAV_RESULT_ACCEPTED, [self.tm.msg_home_position()]
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(int(p[0]), float(p[1])), []
         if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             mid = int(p[0])
-            if mid not in DEFAULT_INTERVALS:
+            if not self.streams.known(mid):
                 return M.MAV_RESULT_UNSUPPORTED, []
-            iv = self.intervals[mid]
-            us = -1 if iv is None else round(iv * 1e6)
-            return M.MAV_RESULT_ACCEPTED, [M.MAVLink_message_interval_message(mid, us)]
+            return M.MAV_RESULT_ACCEPTED, [M.MAVLink_message_interval_message(mid, self.streams.interval_us(mid))]
         if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            if self.set_current(int(p[0])):
+            if self.v.set_current(int(p[0])):
                 return M.MAV_RESULT_ACCEPTED, []
-            self.text(SEV.MAV_SEVERITY_WARNING, f"Mission: item {int(p[0])} does not exist")
+            self.v.text(SEV.MAV_SEVERITY_WARNING, f"Mission: item {int(p[0])} does not exist")
             return M.MAV_RESULT_DENIED, []
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             if p[1] <= 0:
                 return M.MAV_RESULT_DENIED, []
-            self.speed_override = float(p[1])
+            self.v.speed_override = float(p[1])
             return M.MAV_RESULT_ACCEPTED, []
         if cmd == M.MAV_CMD_DO_SET_HOME:
             if p[0] >= 0.5:
-                self.home_e, self.home_n = self.x, self.y
+                self.v.home_e, self.v.home_n = self.v.x, self.v.y
             else:
                 lat, lon = (p[4] / 1e7, p[5] / 1e7) if is_int else (p[4], p[5])
                 if not (-90 <= lat <= 90 and -180 <= lon <= 180):
                     return M.MAV_RESULT_DENIED, []
-                self.home_e, self.home_n = self.frame.to_local(lat, lon)
-            return M.MAV_RESULT_ACCEPTED, [self.msg_home_position()]
+                self.v.home_e, self.v.home_n = self.v.frame.to_local(lat, lon)
+            return M.MAV_RESULT_ACCEPTED, [self.tm.msg_home_position()]
         if cmd == M.MAV_CMD_DO_REPOSITION:
             if not is_int:
                 return M.MAV_RESULT_UNSUPPORTED, []
-            if self._mode is not CopterMode.GUIDED and int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
-                ok, _ = self.set_mode(CopterMode.GUIDED)
+            if self.v.copter_mode is not CopterMode.GUIDED and int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+                ok, _ = self.v.set_mode(CopterMode.GUIDED)
                 if not ok:
                     return M.MAV_RESULT_FAILED, []
-            alt = p[6] if frame in RELATIVE_FRAMES else p[6] - self.home_alt_amsl
-            ok = self.guided_goto(p[4] / 1e7, p[5] / 1e7, alt)
+            alt = p[6] if frame in RELATIVE_FRAMES else p[6] - self.v.home_alt_amsl
+            ok = self.v.guided_goto(p[4] / 1e7, p[5] / 1e7, alt)
             return (M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED), []
         return M.MAV_RESULT_UNSUPPORTED, []
 
-    def _request_message(self: Vehicle, mid: int) -> tuple[int, list[Any]]:
+    def _request_message(self, mid: int) -> tuple[int, list[Any]]:
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return M.MAV_RESULT_ACCEPTED, [self.msg_autopilot_version()]
+            return M.MAV_RESULT_ACCEPTED, [self.tm.msg_autopilot_version()]
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
-            return M.MAV_RESULT_ACCEPTED, [self.msg_home_position()]
-        msg = self.stream_message(mid)
+            return M.MAV_RESULT_ACCEPTED, [self.tm.msg_home_position()]
+        msg = self.tm.stream_message(mid)
         if msg is None:
             return M.MAV_RESULT_UNSUPPORTED, []
         return M.MAV_RESULT_ACCEPTED, [msg]
 
-    def _set_interval(self: Vehicle, mid: int, interval_us: float) -> int:
-        if mid not in DEFAULT_INTERVALS:
-            return M.MAV_RESULT_UNSUPPORTED
-        if interval_us < 0:
-            self.intervals[mid] = None
-        elif interval_us == 0:
-            self.intervals[mid] = DEFAULT_INTERVALS[mid]
-        else:
-            self.intervals[mid] = max(interval_us / 1e6, 0.01)
-        self.intervals_version += 1
-        return M.MAV_RESULT_ACCEPTED
+    def _set_interval(self, mid: int, interval_us: float) -> int:
+        ok = self.streams.set_interval_us(mid, interval_us)
+        return M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_UNSUPPORTED
 
-    def _camera_command(self: Vehicle, msg: Any, dest: Hashable) -> None:
-        if self.camera_state() == "stop":
+    def _camera_command(self, msg: Any, dest: Hashable) -> None:
+        if self.tm.camera_state() == "stop":
             return  # a dead, silent camera answers nothing
         cmd = msg.command
         follow: list[Any] = []
         if cmd == M.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == M.MAVLINK_MSG_ID_CAMERA_INFORMATION:
             result = M.MAV_RESULT_ACCEPTED
-            follow.append(self.msg_camera_information())
+            follow.append(self.tm.msg_camera_information())
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == M.MAVLINK_MSG_ID_HEARTBEAT:
             result = M.MAV_RESULT_ACCEPTED
-            hb = self.msg_camera_heartbeat()
+            hb = self.tm.msg_camera_heartbeat()
             if hb is not None:
                 follow.append(hb)
         elif cmd == M.MAV_CMD_REQUEST_CAMERA_INFORMATION:
             result = M.MAV_RESULT_ACCEPTED
-            follow.append(self.msg_camera_information())
+            follow.append(self.tm.msg_camera_information())
         else:
             result = M.MAV_RESULT_UNSUPPORTED
         self._ack(dest, msg, cmd, result, COMP_CAMERA)
         for m in follow:
-            self._send(m, dest, COMP_CAMERA)
+            self.v.send(m, dest, COMP_CAMERA)

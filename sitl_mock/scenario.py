@@ -18,7 +18,7 @@ from typing import Any
 from sitl_mock.battery import BatteryParams
 from sitl_mock.faults import CAMERA_HEARTBEAT_MODES, Fault, FaultKind, RandomFaultRates
 from sitl_mock.impairment import NO_IMPAIRMENT, ImpairmentParams
-from sitl_mock.vehicle import FlightParams, MaintenanceParams, PowerParams, ScheduledFault, VehicleSpec
+from sitl_mock.params import FlightParams, MaintenanceParams, PowerParams, ScheduledFault, VehicleSpec
 
 #: ArduPilot SITL's default location (CMAC, Canberra).
 CMAC = (-35.363261, 149.165230, 584.0)

@@ -1,63 +1,64 @@
 """Telemetry builders of a mock vehicle: HEARTBEAT, SYS_STATUS, BATTERY_STATUS, positions, mission state.
 
-Mixed into Vehicle; every builder reads the vehicle state as of its last `advance`.
+A component that receives the vehicle core and only reads it; every builder reflects the core's last `advance`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from sitl_mock.core import VehicleCore
 from sitl_mock.mav import GUIDED_FLAG_MODES, INT16_MAX, UINT16_MAX, CopterMode, mavlink
-
-if TYPE_CHECKING:
-    from sitl_mock.vehicle import Vehicle
 
 M = mavlink
 
 
-class TelemetryMixin:
-    """Message builders (pymavlink message objects, not yet packed)."""
+class Telemetry:
+    """Message builders (pymavlink message objects, not yet packed) over one vehicle core."""
 
-    def time_boot_ms(self: Vehicle) -> int:
+    def __init__(self, core: VehicleCore) -> None:
+        self.v = core
+
+    def time_boot_ms(self) -> int:
         """Milliseconds since boot on simulated time."""
-        return int(self.t * 1000.0) & 0xFFFFFFFF
+        return int(self.v.t * 1000.0) & 0xFFFFFFFF
 
-    def system_status(self: Vehicle) -> int:
+    def system_status(self) -> int:
         """HEARTBEAT.system_status: CALIBRATING in maintenance, CRITICAL on failsafe, STANDBY landed, ACTIVE."""
-        if self.in_maintenance:
+        if self.v.in_maintenance:
             return M.MAV_STATE_CALIBRATING
-        if self.failsafe_active():
+        if self.v.failsafe_active():
             return M.MAV_STATE_CRITICAL
-        return M.MAV_STATE_STANDBY if self.landed else M.MAV_STATE_ACTIVE
+        return M.MAV_STATE_STANDBY if self.v.landed else M.MAV_STATE_ACTIVE
 
-    def base_mode(self: Vehicle) -> int:
+    def base_mode(self) -> int:
         """HEARTBEAT.base_mode as ArduCopter computes it."""
         bm = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
         bm |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if self._mode in GUIDED_FLAG_MODES:
+        if self.v.copter_mode in GUIDED_FLAG_MODES:
             bm |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-        if self.armed:
+        if self.v.armed:
             bm |= M.MAV_MODE_FLAG_SAFETY_ARMED
         return bm
 
-    def msg_heartbeat(self: Vehicle) -> Any:
+    def msg_heartbeat(self) -> Any:
         """Autopilot HEARTBEAT."""
         return M.MAVLink_heartbeat_message(
             M.MAV_TYPE_QUADROTOR,
             M.MAV_AUTOPILOT_ARDUPILOTMEGA,
             self.base_mode(),
-            int(self._mode),
+            int(self.v.copter_mode),
             self.system_status(),
             3,
         )
 
-    def camera_state(self: Vehicle) -> str:
+    def camera_state(self) -> str:
         """ok, critical or stop (no heartbeat)."""
-        return self.faults.effects().camera
+        return self.v.faults.effects().camera
 
-    def msg_camera_heartbeat(self: Vehicle) -> Any | None:
+    def msg_camera_heartbeat(self) -> Any | None:
         """Camera HEARTBEAT, or None when the dead camera is silent."""
         cam = self.camera_state()
         if cam == "stop":
@@ -65,12 +66,12 @@ class TelemetryMixin:
         status = M.MAV_STATE_CRITICAL if cam == "critical" else M.MAV_STATE_ACTIVE
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, status, 3)
 
-    def msg_sys_status(self: Vehicle) -> Any:
+    def msg_sys_status(self) -> Any:
         """SYS_STATUS with sensor bits from the faults and the battery fields."""
-        present, enabled, health = self.faults.sensor_bits(
-            armed=self.armed, battery_failsafe=self.batt_failsafe > 0, prearm_ok=self.prearm_failure() is None
+        present, enabled, health = self.v.faults.sensor_bits(
+            armed=self.v.armed, battery_failsafe=self.v.batt_failsafe > 0, prearm_ok=self.v.prearm_failure() is None
         )
-        b = self.battery
+        b = self.v.battery
         return M.MAVLink_sys_status_message(
             present,
             enabled,
@@ -87,20 +88,20 @@ class TelemetryMixin:
             0,
         )
 
-    def charge_state(self: Vehicle) -> int:
+    def charge_state(self) -> int:
         """MAV_BATTERY_CHARGE_STATE_* now."""
-        if self.battery.charging:
+        if self.v.battery.charging:
             return M.MAV_BATTERY_CHARGE_STATE_CHARGING
-        level = self.battery.level()
+        level = self.v.battery.level()
         if level == 2:
             return M.MAV_BATTERY_CHARGE_STATE_CRITICAL
         if level == 1:
             return M.MAV_BATTERY_CHARGE_STATE_LOW
         return M.MAV_BATTERY_CHARGE_STATE_OK
 
-    def msg_battery_status(self: Vehicle) -> Any:
+    def msg_battery_status(self) -> Any:
         """BATTERY_STATUS: per-cell voltages with UINT16_MAX for absent cells."""
-        b = self.battery
+        b = self.v.battery
         cells = b.cell_voltages_mv()
         volts = (cells + [UINT16_MAX] * 10)[:10]
         ext = ([*cells[10:], 0, 0, 0, 0])[:4]
@@ -121,29 +122,29 @@ class TelemetryMixin:
             0,
         )
 
-    def msg_global_position_int(self: Vehicle) -> Any:
+    def msg_global_position_int(self) -> Any:
         """GLOBAL_POSITION_INT (alt AMSL mm, relative_alt mm, velocities cm/s NED, heading cdeg)."""
-        lat, lon, alt = self.position
+        lat, lon, alt = self.v.position
         return M.MAVLink_global_position_int_message(
             self.time_boot_ms(),
             round(lat * 1e7),
             round(lon * 1e7),
             round(alt * 1000),
-            round(self.alt * 1000),
-            round(self.vy * 100),
-            round(self.vx * 100),
-            round(-self.vz * 100),
-            round(self.heading_deg * 100) % 36000,
+            round(self.v.alt * 1000),
+            round(self.v.vy * 100),
+            round(self.v.vx * 100),
+            round(-self.v.vz * 100),
+            round(self.v.heading_deg * 100) % 36000,
         )
 
-    def msg_gps_raw_int(self: Vehicle) -> Any:
+    def msg_gps_raw_int(self) -> Any:
         """GPS_RAW_INT: 3D fix with 10 satellites, or no fix when GPS is lost."""
-        lat, lon, alt = self.position
-        ok = self.faults.effects().gps_ok
+        lat, lon, alt = self.v.position
+        ok = self.v.faults.effects().gps_ok
         fix = M.GPS_FIX_TYPE_3D_FIX if ok else M.GPS_FIX_TYPE_NO_FIX
-        gs = math.hypot(self.vx, self.vy)
+        gs = math.hypot(self.v.vx, self.v.vy)
         return M.MAVLink_gps_raw_int_message(
-            int(self.t * 1e6),
+            int(self.v.t * 1e6),
             fix,
             round(lat * 1e7) if ok else 0,
             round(lon * 1e7) if ok else 0,
@@ -151,36 +152,36 @@ class TelemetryMixin:
             121 if ok else UINT16_MAX,
             200 if ok else UINT16_MAX,
             round(gs * 100),
-            round(self.heading_deg * 100) % 36000,
+            round(self.v.heading_deg * 100) % 36000,
             10 if ok else 0,
         )
 
-    def msg_mission_current(self: Vehicle) -> Any:
+    def msg_mission_current(self) -> Any:
         """MISSION_CURRENT: seq, total (items excluding home), mission_state, mission_mode (1 in AUTO)."""
-        n = self.mission_server.count() - 1
+        n = self.v.mission_server.count() - 1
         total = n if n > 0 else UINT16_MAX
         return M.MAVLink_mission_current_message(
-            self.mission_seq,
+            self.v.mission_seq,
             total,
-            self.mission_state,
-            1 if self._mode is CopterMode.AUTO else 0,
+            self.v.mission_state,
+            1 if self.v.copter_mode is CopterMode.AUTO else 0,
         )
 
-    def msg_extended_sys_state(self: Vehicle) -> Any:
+    def msg_extended_sys_state(self) -> Any:
         """EXTENDED_SYS_STATE with the landed state."""
-        if self.landed:
+        if self.v.landed:
             ls = M.MAV_LANDED_STATE_ON_GROUND
-        elif self._landing():
+        elif self.v.landing():
             ls = M.MAV_LANDED_STATE_LANDING
-        elif self._plan and self._plan[0].kind == "takeoff":
+        elif self.v.phase == "takeoff":
             ls = M.MAV_LANDED_STATE_TAKEOFF
         else:
             ls = M.MAV_LANDED_STATE_IN_AIR
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, ls)
 
-    def msg_home_position(self: Vehicle) -> Any:
+    def msg_home_position(self) -> Any:
         """HOME_POSITION (AMSL mm)."""
-        lat, lon, alt = self.home
+        lat, lon, alt = self.v.home
         return M.MAVLink_home_position_message(
             round(lat * 1e7),
             round(lon * 1e7),
@@ -192,10 +193,10 @@ class TelemetryMixin:
             0.0,
             0.0,
             0.0,
-            int(self.t * 1e6),
+            int(self.v.t * 1e6),
         )
 
-    def msg_autopilot_version(self: Vehicle) -> Any:
+    def msg_autopilot_version(self) -> Any:
         """AUTOPILOT_VERSION of an ArduCopter 4.5.7 (official) with MAVLink 2 and mission int support."""
         caps = (
             M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -220,10 +221,10 @@ class TelemetryMixin:
             [0] * 8,
             0,
             0,
-            self.sysid,
+            self.v.sysid,
         )
 
-    def msg_camera_information(self: Vehicle) -> Any:
+    def msg_camera_information(self) -> Any:
         """A minimal CAMERA_INFORMATION for the camera component."""
         vendor = list(b"sitl_mock".ljust(32, b"\0"))
         model = list(b"search-cam".ljust(32, b"\0"))
@@ -243,29 +244,19 @@ class TelemetryMixin:
             b"",
         )
 
-    def stream_message(self: Vehicle, msg_id: int) -> Any | None:
+    def stream_message(self, msg_id: int) -> Any | None:
         """Build the streamed message with this id (None for unknown / silent)."""
         builder = STREAM_BUILDERS.get(msg_id)
         return builder(self) if builder else None
 
 
-#: Streamed messages and their default intervals in simulated seconds (rates scale with --speed).
-DEFAULT_INTERVALS: dict[int, float | None] = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-}
-
-STREAM_BUILDERS: dict[int, Callable[[TelemetryMixin], Any]] = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: TelemetryMixin.msg_heartbeat,
-    M.MAVLINK_MSG_ID_SYS_STATUS: TelemetryMixin.msg_sys_status,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: TelemetryMixin.msg_battery_status,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: TelemetryMixin.msg_global_position_int,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: TelemetryMixin.msg_gps_raw_int,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: TelemetryMixin.msg_mission_current,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: TelemetryMixin.msg_extended_sys_state,
+#: Builders of the messages the vehicle can stream, by message id.
+STREAM_BUILDERS: dict[int, Callable[[Telemetry], Any]] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: Telemetry.msg_heartbeat,
+    M.MAVLINK_MSG_ID_SYS_STATUS: Telemetry.msg_sys_status,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: Telemetry.msg_battery_status,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: Telemetry.msg_global_position_int,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: Telemetry.msg_gps_raw_int,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: Telemetry.msg_mission_current,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Telemetry.msg_extended_sys_state,
 }
