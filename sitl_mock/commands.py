@@ -31,7 +31,7 @@ class Commands:
 
     def handle(self, msg: Any, dest: Hashable) -> None:
         """Handle one decoded message that arrived on dest (the reply address)."""
-        if self.v.lost:
+        if self.v.silent:
             return
         tsys = getattr(msg, "target_system", None)
         if tsys is not None and tsys not in (0, self.v.sysid):
@@ -39,7 +39,8 @@ class Commands:
         tcomp = getattr(msg, "target_component", None)
         mtype = msg.get_type()
         self.v.counters[mtype] = self.v.counters.get(mtype, 0) + 1
-        if tcomp == COMP_CAMERA:
+        camera = self.v.ap.camera
+        if camera and tcomp == camera:
             if mtype in ("COMMAND_LONG", "COMMAND_INT"):
                 self._camera_command(msg, dest)
             return
@@ -60,6 +61,8 @@ class Commands:
             self.v.guided_goto(msg.lat_int / 1e7, msg.lon_int / 1e7, alt)
         elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(msg, dest)
+        elif mtype == "REQUEST_DATA_STREAM":
+            self.streams.request_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
 
     def _on_param(self, msg: Any, dest: Hashable) -> None:
         """A read-only parameter set named like ArduPilot's (PARAM_SET answers the unchanged value)."""
@@ -88,7 +91,7 @@ class Commands:
 
     def poll(self) -> None:
         """Wall-clock housekeeping: mission transfer re-requests and timeouts."""
-        if self.v.lost:
+        if self.v.silent:
             return
         for out_dest, out in self.v.mission_server.poll(self.v.wall()):
             self.v.send(out, out_dest)
@@ -98,19 +101,29 @@ class Commands:
         self.v.send(ack, dest, comp)
         return ack
 
+    def _cam(self) -> int:
+        return self.v.ap.camera or COMP_CAMERA
+
     def _on_set_mode(self, msg: Any, dest: Hashable) -> None:
         # ArduPilot acks the SET_MODE message with a COMMAND_ACK whose command is the message id (11)
         result = self._do_set_mode(msg.base_mode, msg.custom_mode)
         self._ack(dest, msg, M.MAVLINK_MSG_ID_SET_MODE, result)
 
-    def _do_set_mode(self, base_mode: float, custom_mode: float) -> int:
+    def _do_set_mode(self, base_mode: float, custom_mode: float, sub_mode: float | None = None) -> int:
+        """SET_MODE (custom_mode packed as the dialect packs it) or DO_SET_MODE (sub_mode = its param3)."""
         if not int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return M.MAV_RESULT_UNSUPPORTED
-        try:
-            mode = CopterMode(int(custom_mode))
-        except ValueError:
-            self.v.text(SEV.MAV_SEVERITY_WARNING, f"Flight mode {int(custom_mode)} not supported")
+        d = self.v.dialect
+        mode = d.decode(int(custom_mode)) if sub_mode is None else d.decode_command(custom_mode, sub_mode)
+        if mode is None:
+            shown = int(custom_mode) if sub_mode is None else f"{int(custom_mode)}/{int(sub_mode)}"
+            self.v.text(SEV.MAV_SEVERITY_WARNING, f"Flight mode {shown} not supported")
             return M.MAV_RESULT_FAILED
+        if mode == "TAKEOFF":
+            result, why = self.v.px4_takeoff(0.0)
+            if why:
+                self.v.text(SEV.MAV_SEVERITY_WARNING, why)
+            return result
         ok, why = self.v.set_mode(mode)
         if not ok:
             self.v.text(SEV.MAV_SEVERITY_WARNING, why or "Flight mode change failed")
@@ -135,6 +148,9 @@ class Commands:
         self._last_cmd = (key, now, [ack, *follow])
         for m in follow:
             self.v.send(m, dest)
+        if self.v.pending_reboot:
+            self.v.pending_reboot = False
+            self.v.reboot()
 
     def _execute(self, cmd: int, p: tuple, is_int: bool, frame: int) -> tuple[int, list[Any]]:
         """Run one command: (MAV_RESULT, messages to send after the ACK)."""
@@ -145,9 +161,18 @@ class Commands:
                 self.v.text(SEV.MAV_SEVERITY_CRITICAL, why)
             return result, []
         if cmd == M.MAV_CMD_DO_SET_MODE:
-            return self._do_set_mode(p[0], p[1]), []
+            return self._do_set_mode(p[0], p[1], p[2]), []
+        if cmd == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if round(p[0]) != 1:
+                return M.MAV_RESULT_UNSUPPORTED, []  # only "reboot the autopilot"
+            if self.v.armed:
+                self.v.text(SEV.MAV_SEVERITY_WARNING, "Reboot refused: vehicle is armed")
+                return M.MAV_RESULT_FAILED, []
+            self.v.pending_reboot = True  # after the ACK goes out, as a real autopilot restarts
+            return M.MAV_RESULT_ACCEPTED, []
         if cmd == M.MAV_CMD_NAV_TAKEOFF:
-            result, why = self.v.takeoff(float(p[6]))
+            alt = float(p[6])
+            result, why = self.v.px4_takeoff(alt) if self.v.ap.autopilot == "px4" else self.v.takeoff(alt)
             if why:
                 self.v.text(SEV.MAV_SEVERITY_WARNING, why)
             return result, []
@@ -251,6 +276,6 @@ class Commands:
             follow.append(self.tm.msg_camera_information())
         else:
             result = M.MAV_RESULT_UNSUPPORTED
-        self._ack(dest, msg, cmd, result, COMP_CAMERA)
+        self._ack(dest, msg, cmd, result, self._cam())
         for m in follow:
-            self.v.send(m, dest, COMP_CAMERA)
+            self.v.send(m, dest, self._cam())

@@ -14,16 +14,18 @@ from collections.abc import Callable, Hashable
 from typing import Any
 
 from sitl_mock.battery import Battery, BatteryParams
+from sitl_mock.dialect import dialect_for
 from sitl_mock.faults import Fault, FaultKind, FaultSet, RandomFaultRates, RandomFaults, fault_statustext
 from sitl_mock.flight import EPS, Climb, Goto, Hover, Land, Task, Wait
 from sitl_mock.geo import LocalFrame
-from sitl_mock.mav import ARMABLE_MODES, COMP_AP, GPS_MODES, CopterMode, mavlink, parse_mode
+from sitl_mock.mav import ARMABLE_MODES, COMP_AP, GPS_MODES, PX4_ARMABLE_MODES, CopterMode, mavlink, parse_mode
 from sitl_mock.mission import RELATIVE_FRAMES, MissionItem, MissionServer
-from sitl_mock.params import FlightParams, MaintenanceParams, PowerParams, ScheduledFault
+from sitl_mock.params import AutopilotParams, FlightParams, MaintenanceParams, PowerParams, ScheduledFault
 from sitl_mock.signing import REJECT_KINDS, VehicleSigning
 
 M = mavlink
 SEV = M  # MAV_SEVERITY_* live on the dialect module
+PREARM_REPORT_S = 30.0  # ArduPilot's PREARM_DISPLAY_PERIOD
 HOVER = Hover()
 
 Emit = Callable[[int, Any, Hashable | None], None]
@@ -53,8 +55,11 @@ class VehicleCore:
         rng: random.Random | None = None,
         wall: Callable[[], float] = time.monotonic,
         emit: Emit | None = None,
+        autopilot: AutopilotParams | None = None,
     ) -> None:
         self.sysid = sysid
+        self.ap = autopilot or AutopilotParams()
+        self.dialect = dialect_for(self.ap.autopilot)
         self.frame = frame
         self.params = flight or FlightParams()
         self.power_params = power or PowerParams()
@@ -77,6 +82,14 @@ class VehicleCore:
         self._mode = parse_mode(self.params.initial_mode)
         self.speed_override: float | None = None
         self.t = 0.0  # sim time of the last advance
+        self.boot_t = 0.0  # sim time of the last boot (time_boot_ms counts from here)
+        self.boots = 1
+        self.pending_reboot = False  # set by a reboot command, done once its ACK is out
+        self.powered = True  # False while powered off for a battery swap: silent, deaf
+        self._prearm_report_t = -math.inf  # last periodic "PreArm:" STATUSTEXT (ArduPilot: every 30 s)
+        self._prearm_ok_armed = True  # the PREARM_CHECK health as of arming (checks only run disarmed)
+        #: called after every reboot (the assembled Vehicle resets its streams)
+        self.on_reboot: Callable[[], None] = lambda: None
         self._plan: deque[Task] = deque()
         self._plan_done: Callable[[], None] | None = None
         self._armed_idle_s = 0.0
@@ -89,6 +102,7 @@ class VehicleCore:
         self.gps_failsafe = False
         # maintenance (charge/service at home)
         self.charge_left = 0.0
+        self.swap_left = 0.0  # powered off while the pack is swapped ("swap" charge mode)
         self.service_left = 0.0
         self._charge_rate = 0.0
         self._away_grounded_s = 0.0
@@ -100,6 +114,8 @@ class VehicleCore:
             capacity=self.params.mission_capacity,
             on_change=self._mission_changed,
             can_clear=self._can_clear_mission,
+            home_item=self.ap.autopilot == "ardupilot",
+            deny_uploads=self.ap.deny_missions,
         )
         self.mission_seq = 0
         self.mission_state = M.MISSION_STATE_NO_MISSION
@@ -165,8 +181,18 @@ class VehicleCore:
 
     @property
     def in_maintenance(self) -> bool:
-        """Charging or being serviced at home: unavailable."""
-        return self.charge_left > 0.0 or self.service_left > 0.0
+        """Charging, swapping the pack or being serviced at home: unavailable."""
+        return self.charge_left > 0.0 or self.swap_left > 0.0 or self.service_left > 0.0
+
+    @property
+    def silent(self) -> bool:
+        """Sends and hears nothing: lost, or powered off for a battery swap."""
+        return self.lost or not self.powered
+
+    @property
+    def ready(self) -> bool:
+        """Past the boot-time wait for the EKF and GPS (arming possible as far as boot goes)."""
+        return self.t - self.boot_t >= self.ap.ready_s - EPS
 
     @property
     def airborne(self) -> bool:
@@ -178,6 +204,8 @@ class VehicleCore:
         """A one-word summary: lost, charging, service, landed, flying."""
         if self.lost:
             return "lost"
+        if self.swap_left > 0:
+            return "swapping"
         if self.charge_left > 0:
             return "charging"
         if self.service_left > 0:
@@ -201,8 +229,8 @@ class VehicleCore:
             ("BATT_CAPACITY", b.capacity_mah),
             ("BATT_LOW_MAH", b.low_soc * b.capacity_mah),
             ("BATT_CRT_MAH", b.critical_soc * b.capacity_mah),
-            ("BATT_FS_LOW_ACT", 2.0),  # RTL
-            ("BATT_FS_CRT_ACT", 1.0),  # LAND
+            ("BATT_FS_LOW_ACT", float(self.ap.batt_fs_low_act)),  # 0 none, 1 LAND, 2 RTL
+            ("BATT_FS_CRT_ACT", float(self.ap.batt_fs_crt_act)),
             ("BATT_ARM_VOLT", 0.0),
             ("WPNAV_SPEED", f.cruise_speed * 100.0),
             ("WPNAV_SPEED_UP", f.climb_rate * 100.0),
@@ -211,7 +239,7 @@ class VehicleCore:
             ("RTL_ALT", f.rtl_alt * 100.0),
             ("DISARM_DELAY", f.disarm_delay),
             ("FS_EKF_ACTION", 1.0 if f.gps_lost_action == "land" else 2.0),
-            ("MIS_TOTAL", float(self.mission_server.count() - 1)),
+            ("MIS_TOTAL", float(self.mission_server.count() - self.mission_server.first_seq)),
         ]
 
     # ------------------------------------------------------------------ output helpers
@@ -221,7 +249,7 @@ class VehicleCore:
 
     def text(self, severity: int, text: str) -> None:
         """Broadcast a STATUSTEXT (truncated to 50 characters)."""
-        if not self.lost:
+        if not self.silent:
             self.send(M.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace")))
 
     def _send_mission_current(self) -> None:
@@ -248,6 +276,8 @@ class VehicleCore:
         self.t = t_sim
 
     def _step(self, dt: float) -> float:
+        if not self.powered:
+            return self._swap_step(dt)
         if self.lost:
             if self.falling:
                 self.alt = max(0.0, self.alt - self.params.fall_speed * dt)
@@ -287,6 +317,11 @@ class VehicleCore:
         self.vx = self.vy = self.vz = 0.0
         if self.in_maintenance:
             return self._maintenance_step(dt)
+        if not self.armed and self.t - self._prearm_report_t >= PREARM_REPORT_S:
+            why = self.prearm_failure()
+            if why:  # ArduPilot repeats its first pre-arm failure every 30 s while disarmed
+                self._prearm_report_t = self.t
+                self.text(SEV.MAV_SEVERITY_CRITICAL, why)
         p = self.power_params
         power = p.electronics_w + self._payload_w() + (p.idle_w if self.armed else 0.0)
         self.battery.draw(power, dt)
@@ -362,15 +397,15 @@ class VehicleCore:
             return
         self.batt_failsafe = level
         used = f"used {b.consumed_mah:.0f} mAh"
-        if level == 1:
-            self.text(SEV.MAV_SEVERITY_CRITICAL, f"Battery 1 is low {b.voltage_v:.2f}V {used}")
-            flying_on = self.airborne and self._mode not in (CopterMode.RTL, CopterMode.LAND)
-            if flying_on and not self.landing() and not self._force_mode(CopterMode.RTL):
-                self._force_mode(CopterMode.LAND)
-        else:
-            self.text(SEV.MAV_SEVERITY_CRITICAL, f"Battery 1 is critical {b.voltage_v:.2f}V {used}")
-            if self.airborne and self._mode is not CopterMode.LAND and not self.landing():
-                self._force_mode(CopterMode.LAND)
+        word = "low" if level == 1 else "critical"
+        self.text(SEV.MAV_SEVERITY_CRITICAL, f"Battery 1 is {word} {b.voltage_v:.2f}V {used}")
+        action = self.ap.batt_fs_low_act if level == 1 else self.ap.batt_fs_crt_act
+        if not self.airborne or action == 0 or self.landing() or self._mode is CopterMode.LAND:
+            return  # BATT_FS_*_ACT 0: report only; never undo a landing
+        if action == 2 and self._mode is not CopterMode.RTL and self._force_mode(CopterMode.RTL):
+            return
+        if action == 1 or self._mode is not CopterMode.RTL:
+            self._force_mode(CopterMode.LAND)  # LAND, or RTL impossible (no position)
 
     def landing(self) -> bool:
         """Descending in a LAND task now."""
@@ -398,6 +433,8 @@ class VehicleCore:
                 self._clear_at.remove(item)
                 if self.faults.remove(item[1]):
                     self.text(SEV.MAV_SEVERITY_INFO, f"{item[1].value} recovered")
+                    if item[1] is FaultKind.GPS_LOST:
+                        self.gps_failsafe = False  # the EKF failsafe clears once the EKF has GPS again
         if self._random is not None and self._random.next_time() <= t:
             for f in self._random.due(t, self.airborne):
                 self.inject_fault(f)
@@ -424,26 +461,36 @@ class VehicleCore:
         elif not eff.gps_ok and self._mode in GPS_MODES:
             self.gps_failsafe = True
             if self.params.gps_lost_action == "land":
-                self.text(SEV.MAV_SEVERITY_CRITICAL, "EKF failsafe: changed to LAND")
+                self.text(SEV.MAV_SEVERITY_CRITICAL, "EKF Failsafe: changed to LAND Mode")
                 self._force_mode(CopterMode.LAND)
             else:
-                self.text(SEV.MAV_SEVERITY_CRITICAL, "EKF failsafe: changed to ALT_HOLD")
+                self.text(SEV.MAV_SEVERITY_CRITICAL, "EKF Failsafe: changed to ALT_HOLD Mode")
                 self._force_mode(CopterMode.ALT_HOLD)
 
     def failsafe_active(self) -> bool:
-        """Any failsafe or flight-critical fault: HEARTBEAT system_status CRITICAL."""
+        """Any failsafe or flight-critical fault: HEARTBEAT system_status CRITICAL.
+
+        A GPS lost on the ground raises none (ArduCopter's EKF failsafe only runs armed); one lost in flight
+        latches the EKF failsafe until GPS returns, landed and disarmed included (measured, docs/mock.md).
+        """
         eff = self.faults.effects()
-        return self.batt_failsafe > 0 or eff.must_land or not eff.gps_ok or self.gps_failsafe
+        return self.batt_failsafe > 0 or eff.must_land or self.gps_failsafe
 
     # ------------------------------------------------------------------ maintenance
     def maybe_start_maintenance(self) -> bool:
         """Landed and disarmed at home with low SOC or a fault: start charge and/or service."""
         if self.lost or self.airborne or self.armed or self.in_maintenance or not self.at_home():
             return False
-        charge = self.battery.soc < self.maint.charge_below_soc
+        charge = self.maint.charge != "none" and self.battery.soc < self.maint.charge_below_soc
         service = len(self.faults) > 0
         if not (charge or service):
             return False
+        if charge and self.maint.charge == "swap":
+            self.text(SEV.MAV_SEVERITY_INFO, f"Battery swap: powering off ({self.maint.charge_s:.0f} s)")
+            self.swap_left = max(self.maint.charge_s, EPS)
+            self.powered = False
+            self.battery.set_idle()
+            charge = False
         if charge:
             self.charge_left = max(self.maint.charge_s, EPS)
             self._charge_rate = (1.0 - self.battery.soc) / self.charge_left
@@ -452,6 +499,50 @@ class VehicleCore:
         if service:
             self.service_left = max(self.maint.service_s, EPS)
             self.text(SEV.MAV_SEVERITY_INFO, f"Service started ({self.maint.service_s:.0f} s)")
+        return True
+
+    def _swap_step(self, dt: float) -> float:
+        """Powered off for a battery swap: nothing but the clock (and service) runs; then boot on a full pack."""
+        used = min(dt, self.swap_left)
+        self.swap_left -= used
+        if self.service_left > 0:
+            self.service_left = max(0.0, self.service_left - used)
+            if self.service_left <= EPS:
+                self.service_left = 0.0
+                self.clear_faults()
+        if self.swap_left <= EPS:
+            self.reboot(full_pack=True)
+            self.boot_t = self.t + used  # booted at the end of this step
+            self.text(SEV.MAV_SEVERITY_INFO, "Battery swapped: booted on a full pack")
+        return used
+
+    def reboot(self, full_pack: bool = False) -> bool:
+        """A power cycle (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, or the end of a battery swap); False when armed.
+
+        time_boot_ms restarts, streams return to their boot state, the EKF/GPS wait starts again, the mode is
+        the initial one and home is where the vehicle stands; the stored mission survives (it is in storage).
+        full_pack: a fresh battery (a swap); a plain reboot keeps the pack as it is.
+        """
+        if self.armed and not self.lost:
+            return False
+        self.powered = True
+        self.swap_left = 0.0
+        self.boot_t = self.t
+        self.boots += 1
+        self._prearm_report_t = -math.inf
+        self._mode = parse_mode(self.params.initial_mode)
+        self._plan.clear()
+        self._plan_done = None
+        self.speed_override = None
+        self.home_e, self.home_n = self.x, self.y
+        self.gps_failsafe = False
+        if full_pack:
+            self.battery.replace(1.0)
+            self.batt_failsafe = 0
+        if self.mission_server.count() > self.mission_server.first_seq:
+            self.mission_seq = self.mission_server.first_seq
+            self.mission_state = M.MISSION_STATE_NOT_STARTED
+        self.on_reboot()
         return True
 
     def _maintenance_step(self, dt: float) -> float:
@@ -495,7 +586,7 @@ class VehicleCore:
         if self.airborne and eff.must_land and mode is not CopterMode.LAND:
             return f"Mode change to {mode.name} failed: failsafe landing"
         if mode is CopterMode.AUTO:
-            if self.mission_server.count() <= 1:
+            if self.mission_server.count() <= self.mission_server.first_seq:
                 return "Mode change to AUTO failed: no mission"
             if self.armed and self.landed:
                 seq = self._auto_start_seq()
@@ -570,17 +661,17 @@ class VehicleCore:
     def _mission_changed(self, mission_type: int) -> None:
         if mission_type != M.MAV_MISSION_TYPE_MISSION:
             return
-        n = self.mission_server.count() - 1
-        if n <= 0:
+        first = self.mission_server.first_seq
+        if self.mission_server.count() <= first:
             self.mission_seq = 0
             self.mission_state = M.MISSION_STATE_NO_MISSION
             if self._mode is CopterMode.AUTO:
                 self._plan.clear()  # nothing left to fly: hold
                 self._plan_done = None
         else:
-            self.mission_seq = 1
+            self.mission_seq = first
             if self._mode is CopterMode.AUTO and self.airborne:
-                self._start_item(1)
+                self._start_item(first)
             else:
                 self.mission_state = M.MISSION_STATE_NOT_STARTED
         self._send_mission_current()
@@ -589,9 +680,9 @@ class VehicleCore:
         return not (self._mode is CopterMode.AUTO and self.mission_state == M.MISSION_STATE_ACTIVE)
 
     def _auto_start_seq(self) -> int:
-        n = self.mission_server.count() - 1
-        if self.mission_state == M.MISSION_STATE_COMPLETE or not 1 <= self.mission_seq <= n:
-            return 1
+        first, last = self.mission_server.first_seq, self.mission_server.count() - 1
+        if self.mission_state == M.MISSION_STATE_COMPLETE or not first <= self.mission_seq <= last:
+            return first
         return self.mission_seq
 
     def _auto_begin(self) -> None:
@@ -686,11 +777,11 @@ class VehicleCore:
             self.maybe_start_maintenance()
 
     def set_current(self, seq: int) -> bool:
-        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: jump to item seq (0 means 1)."""
-        n = self.mission_server.count() - 1
-        if seq == 0 and n >= 1:
-            seq = 1
-        if not 1 <= seq <= n:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: jump to item seq (ArduPilot: 0 means 1)."""
+        first, last = self.mission_server.first_seq, self.mission_server.count() - 1
+        if seq == 0 and last >= first:
+            seq = first
+        if not first <= seq <= last:
             return False
         if self._mode is CopterMode.AUTO and self.airborne:
             self._start_item(seq)
@@ -703,15 +794,29 @@ class VehicleCore:
 
     # ------------------------------------------------------------------ arming
     def prearm_failure(self) -> str | None:
-        """The first failing pre-arm check in the present mode, or None."""
+        """The first failing pre-arm check in the present mode, or None.
+
+        Position checks apply only in modes that need a position (ArduCopter: a disarmed copter in LAND
+        without GPS passes its pre-arm checks; in GUIDED it fails with "Need Position Estimate", measured).
+        """
         why = self.faults.prearm_failure()
         if why:
             return why
+        if not self.ready:
+            if self._mode in GPS_MODES:
+                return "PreArm: Need Position Estimate"
+            return "PreArm: AHRS: waiting for home"
         if self._mode in GPS_MODES and not self.faults.effects().gps_ok:
-            return "PreArm: Need 3D Fix"
+            return "PreArm: Need Position Estimate"
         if self.battery.level() > 0 or self.batt_failsafe > 0:
             return "PreArm: Battery 1 below minimum"
         return None
+
+    def prearm_healthy(self) -> bool:
+        """SYS_STATUS PREARM_CHECK health: the checks run only while disarmed; armed, the last result holds."""
+        if self.armed:
+            return self._prearm_ok_armed
+        return self.prearm_failure() is None
 
     def arm(self, force: bool = False) -> tuple[int, str | None]:
         """COMPONENT_ARM_DISARM(1): (MAV_RESULT, text)."""
@@ -719,12 +824,15 @@ class VehicleCore:
             return M.MAV_RESULT_TEMPORARILY_REJECTED, "Arm: vehicle in maintenance"
         if self.armed:
             return M.MAV_RESULT_ACCEPTED, None
-        if self._mode not in ARMABLE_MODES:
+        armable = PX4_ARMABLE_MODES if self.ap.autopilot == "px4" else ARMABLE_MODES
+        if self._mode not in armable:
             return M.MAV_RESULT_FAILED, "Arm: Mode not armable"
-        if not force:
-            why = self.prearm_failure()
-            if why:
-                return M.MAV_RESULT_FAILED, why
+        why = self.prearm_failure()
+        if not force and why:
+            if why.startswith("PreArm: Need Position") or why.startswith("PreArm: AHRS"):
+                why = "Arm: " + why.removeprefix("PreArm: ")  # the arm-time check words it so (measured)
+            return M.MAV_RESULT_FAILED, why
+        self._prearm_ok_armed = why is None
         self.armed = True
         self._armed_idle_s = 0.0
         self.text(SEV.MAV_SEVERITY_INFO, "Arming motors")
@@ -751,6 +859,20 @@ class VehicleCore:
             return M.MAV_RESULT_FAILED, None
         if not self.faults.effects().gps_ok or self.faults.effects().must_land:
             return M.MAV_RESULT_FAILED, None
+        self._plan.clear()
+        self._plan.append(Climb(alt if alt > 0 else self.params.takeoff_alt))
+        self._plan_done = None
+        return M.MAV_RESULT_ACCEPTED, None
+
+    def px4_takeoff(self, alt: float) -> tuple[int, str | None]:
+        """PX4 AUTO_TAKEOFF (mode or MAV_CMD_NAV_TAKEOFF): armed on the ground, climb to alt, then hold."""
+        if self.in_maintenance:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff: vehicle in maintenance"
+        if not self.armed or self.airborne:
+            return M.MAV_RESULT_DENIED, "Takeoff denied: arm on the ground first"
+        ok, why = self.set_mode(CopterMode.LOITER)
+        if not ok or self.faults.effects().must_land:
+            return M.MAV_RESULT_FAILED, why
         self._plan.clear()
         self._plan.append(Climb(alt if alt > 0 else self.params.takeoff_alt))
         self._plan_done = None

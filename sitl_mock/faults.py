@@ -80,7 +80,9 @@ def unhealthy_bits(fault: Fault) -> int:
             | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION
         )
     if k is FaultKind.GPS_LOST:
-        return S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        # real ArduCopter (SIM_GPS1_ENABLE 0, measured): GPS stays present, enabled and healthy in SYS_STATUS;
+        # the loss shows as GPS_RAW_INT.fix_type 1, EKF_STATUS_REPORT flags and the EKF failsafe
+        return 0
     if k is FaultKind.COMPASS_FAILED:
         if fault.redundant:
             return S.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -204,9 +206,7 @@ class FaultSet:
     def sensor_bits(self, *, armed: bool, battery_failsafe: bool, prearm_ok: bool) -> tuple[int, int, int]:
         """(present, enabled, health) for SYS_STATUS.onboard_control_sensors_*."""
         present = BASE_SENSORS
-        enabled = BASE_SENSORS
-        if armed:
-            enabled &= ~S.MAV_SYS_STATUS_PREARM_CHECK  # ArduPilot: pre-arm checks only run disarmed
+        enabled = BASE_SENSORS  # PREARM_CHECK stays enabled when armed (measured); its health then holds
         health = BASE_SENSORS
         for f in self._by_kind.values():
             health &= ~unhealthy_bits(f)

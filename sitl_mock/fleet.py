@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Callable, Hashable, Sequence
 from pathlib import Path
@@ -13,6 +14,7 @@ from sitl_mock.geo import LocalFrame
 from sitl_mock.impairment import Impairment
 from sitl_mock.link import Endpoint, LinkSpec, TcpClientEndpoint, TcpServerEndpoint, UdpEndpoint, parse_url
 from sitl_mock.mav import COMP_AP, COMP_CAMERA, mavlink
+from sitl_mock.params import parse_camera
 from sitl_mock.scenario import Scenario, ScenarioError, load_scenario, rng_for
 from sitl_mock.signing import COUNTER_KEYS, REJECT_KINDS, LinkSigning, SigningKeyError, VehicleSigning, check_key
 from sitl_mock.signing import key_id as signing_key_id
@@ -43,10 +45,8 @@ class VehicleLink:
         self.up = up
         self.down = down
         self.signing = signing
-        self.enc = {
-            COMP_AP: mavlink.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=COMP_AP),
-            COMP_CAMERA: mavlink.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=COMP_CAMERA),
-        }
+        comps = {COMP_AP, vehicle.ap.camera or COMP_CAMERA}
+        self.enc = {c: mavlink.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=c) for c in comps}
         if signing is not None:
             for enc in self.enc.values():
                 signing.setup(enc)
@@ -157,7 +157,15 @@ class Fleet:
         sysid_base: int = 1,
         signing_key: bytes | None = None,
         require_signing: bool = False,
+        autopilot: str | None = None,
+        streams: str | None = None,
+        camera: int | str | None = None,
+        ready_s: float | None = None,
+        charge: str | None = None,
+        deny_missions: bool | None = None,
     ) -> None:
+        """Build the vehicles; autopilot ("ardupilot"/"px4"), streams ("request"/"always"), camera ("none" or a
+        compid), ready_s, charge ("none"/"home"/"swap") and deny_missions override the scenario for every vehicle."""
         self.scenario = load_scenario(scenario)
         n = self.scenario.vehicles if n is None else n
         if not n >= 1 or sysid_base < 1 or sysid_base + n - 1 > 255:
@@ -167,6 +175,10 @@ class Fleet:
         self.specs = [parse_url(u) for u in outs]
         if not self.specs:
             raise ValueError("at least one output URL is needed")
+        for spec in self.specs:
+            last = spec.for_vehicle(n - 1)
+            if last.port > 65535:
+                raise ValueError(f"{spec}: vehicle {n} would listen on port {last.port}, above 65535")
         self.speed = speed
         self.seed = seed
         self.signing_key, self.require_signing = self._signing_setup(signing_key, require_signing)
@@ -175,7 +187,20 @@ class Fleet:
         self.frame = LocalFrame(lat, lon)
         self.vehicles: list[Vehicle] = []
         self.links: dict[int, list[VehicleLink]] = {}
+        ap_over: dict[str, Any] = {
+            k: val
+            for k, val in (
+                ("autopilot", autopilot),
+                ("streams", streams),
+                ("camera", parse_camera(camera) if camera is not None else None),
+                ("ready_s", ready_s),
+                ("deny_missions", deny_missions),
+            )
+            if val is not None
+        }
         for index, spec in enumerate(self.scenario.vehicle_specs(n, sysid_base)):
+            ap = dataclasses.replace(spec.autopilot, **ap_over) if ap_over else spec.autopilot
+            maint = dataclasses.replace(spec.maintenance, charge=charge) if charge is not None else spec.maintenance
             v = Vehicle(
                 spec.sysid,
                 frame=self.frame,
@@ -184,12 +209,13 @@ class Fleet:
                 flight=spec.flight,
                 power=spec.power,
                 battery=spec.battery,
-                maintenance=spec.maintenance,
+                maintenance=maint,
                 initial_soc=spec.initial_soc,
                 faults=spec.faults,
                 random_faults=spec.random_faults,
                 rng=rng_for(seed, spec.sysid, "faults"),
                 wall=self.engine.now,
+                autopilot=ap,
             )
             v.emit = self._emitter(v)
             if self.signing_key is not None:
@@ -317,6 +343,10 @@ class Fleet:
             raise box["error"]
         return box["value"]
 
+    def reboot(self, sysid: int, full_pack: bool = False) -> bool:
+        """Power-cycle one vehicle now (thread-safe); full_pack = a battery swap. False when it is armed."""
+        return self.call(lambda: self.vehicle(sysid).reboot(full_pack=full_pack))
+
     def inject_fault(
         self, sysid: int, kind: FaultKind | str, redundant: bool = False, camera: str = "critical"
     ) -> None:
@@ -415,9 +445,9 @@ class Fleet:
         if interval is None:
             return
         e = self.engine
-        if not v.lost:
+        if not v.silent:
             v.advance(e.sim_time())
-            if not v.lost:
+            if not v.silent:
                 self._send_stream(v, mid)
         period = interval / self.speed
         nxt = due + period
@@ -434,7 +464,7 @@ class Fleet:
             for link in links:
                 link.send(COMP_AP, hb, None)
                 if cam is not None:
-                    link.send(COMP_CAMERA, cam, None)
+                    link.send(v.ap.camera, cam, None)
             return
         msg = v.stream_message(mid)
         if msg is not None:

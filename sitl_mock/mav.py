@@ -38,6 +38,8 @@ GPS_MODES = frozenset(
 ARMABLE_MODES = frozenset(
     {CopterMode.STABILIZE, CopterMode.ALT_HOLD, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.POSHOLD}
 )
+#: Modes PX4 arms in (Hold and Mission included: MISSION_START after arming takes off from the ground).
+PX4_ARMABLE_MODES = ARMABLE_MODES | {CopterMode.AUTO, CopterMode.LOITER}
 #: Modes whose base_mode carries MAV_MODE_FLAG_GUIDED_ENABLED (as ArduCopter computes it).
 GUIDED_FLAG_MODES = frozenset(
     {CopterMode.AUTO, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.POSHOLD, CopterMode.BRAKE}

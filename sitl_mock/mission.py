@@ -160,10 +160,10 @@ def _finite_int(v: float) -> int:
     return max(-(2**31), min(2**31 - 1, round(v)))
 
 
-def validate_item(item: MissionItem) -> int:
-    """MAV_MISSION_ACCEPTED or the MAV_MISSION_RESULT error for one uploaded item (seq 0 of a plan is home)."""
+def validate_item(item: MissionItem, home_item: bool = True) -> int:
+    """MAV_MISSION_ACCEPTED or the MAV_MISSION_RESULT error for one uploaded item (ArduPilot: seq 0 is home)."""
     if item.mission_type == MISSION:
-        if item.seq == 0:
+        if item.seq == 0 and home_item:
             return M.MAV_MISSION_ACCEPTED  # home: ArduPilot ignores its content
         if item.command not in KNOWN_COMMANDS or item.command in FENCE_COMMANDS | RALLY_COMMANDS:
             return M.MAV_MISSION_UNSUPPORTED
@@ -217,8 +217,13 @@ class MissionServer:
         capacity: int = 700,
         on_change: Callable[[int], None] | None = None,
         can_clear: Callable[[], bool] | None = None,
+        home_item: bool = True,
+        deny_uploads: bool = False,
     ) -> None:
         self.sysid = sysid
+        self.home_item = home_item  # ArduPilot: seq 0 of a flight plan is home; PX4: seq 0 is the first item
+        self.deny_uploads = deny_uploads  # answer every MISSION_COUNT with MAV_MISSION_DENIED
+        self.uploads_denied = 0
         self.compid = compid
         self.capacity = capacity
         self._home = home
@@ -230,31 +235,39 @@ class MissionServer:
         self.uploads_accepted = 0
 
     # ----- store access -----
+    @property
+    def first_seq(self) -> int:
+        """Seq of the first flown flight-plan item: 1 after ArduPilot's home placeholder, else 0."""
+        return 1 if self.home_item else 0
+
+    def _with_home(self, mission_type: int) -> bool:
+        return self.home_item and mission_type == MISSION
+
     def items(self, mission_type: int = MISSION) -> list[MissionItem]:
-        """The stored items as a download returns them (a flight plan includes home at seq 0)."""
-        if mission_type == MISSION:
+        """The stored items as a download returns them (an ArduPilot flight plan includes home at seq 0)."""
+        if self._with_home(mission_type):
             return [self._home_item(), *self._stores[MISSION]]
         return list(self._stores[mission_type])
 
     def count(self, mission_type: int = MISSION) -> int:
-        """MISSION_COUNT.count for a download (a flight plan counts home)."""
+        """MISSION_COUNT.count for a download (an ArduPilot flight plan counts home)."""
         n = len(self._stores[mission_type])
-        return n + 1 if mission_type == MISSION else n
+        return n + 1 if self._with_home(mission_type) else n
 
     def item(self, seq: int) -> MissionItem | None:
-        """Flight-plan item by seq (0 = home), or None."""
-        if seq == 0:
+        """Flight-plan item by seq (ArduPilot: 0 = home), or None."""
+        if self.home_item and seq == 0:
             return self._home_item()
         plan = self._stores[MISSION]
-        return plan[seq - 1] if 1 <= seq <= len(plan) else None
+        i = seq - self.first_seq
+        return plan[i] if 0 <= i < len(plan) else None
 
     def set_items(self, items: list[MissionItem], mission_type: int = MISSION) -> None:
-        """Replace a store directly (tests, scenarios); a flight plan's seq 0 is dropped as home."""
-        if mission_type == MISSION:
+        """Replace a store directly (tests, scenarios); an ArduPilot flight plan's seq 0 is dropped as home."""
+        first = self.first_seq if mission_type == MISSION else 0
+        if self._with_home(mission_type):
             items = [it for it in items if it.seq != 0]
-        self._stores[mission_type] = [
-            replace(it, seq=i + (1 if mission_type == MISSION else 0), current=0) for i, it in enumerate(items)
-        ]
+        self._stores[mission_type] = [replace(it, seq=i + first, current=0) for i, it in enumerate(items)]
         if self._on_change:
             self._on_change(mission_type)
 
@@ -306,6 +319,9 @@ class MissionServer:
         if up is not None and (up.sender != sender or up.mission_type != mtype):
             return [self._ack(link, sender, M.MAV_MISSION_DENIED, mtype)]
         self.upload = None  # the same uploader may restart
+        if self.deny_uploads:
+            self.uploads_denied += 1
+            return [self._ack(link, sender, M.MAV_MISSION_DENIED, mtype)]
         if count > self.capacity:
             return [self._ack(link, sender, M.MAV_MISSION_NO_SPACE, mtype)]
         if count == 0:
@@ -336,7 +352,7 @@ class MissionServer:
             up.t_req = now
             return [self._ack(link, sender, M.MAV_MISSION_INVALID_SEQUENCE, mtype), self._request(up)]
         item = MissionItem.from_msg(msg)
-        result = validate_item(item)
+        result = validate_item(item, self.home_item)
         if result != M.MAV_MISSION_ACCEPTED:
             self.upload = None
             return [self._ack(link, sender, result, mtype)]
@@ -369,7 +385,7 @@ class MissionServer:
         return [self._ack(link, sender, M.MAV_MISSION_ACCEPTED, mtype)]
 
     def _commit(self, mtype: int, items: list[MissionItem]) -> None:
-        if mtype == MISSION:
+        if self._with_home(mtype):
             items = items[1:]  # seq 0 is home
             self._stores[MISSION] = [replace(it, current=0) for it in items]
         else:

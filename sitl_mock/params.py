@@ -58,10 +58,77 @@ class PowerParams:
 class MaintenanceParams:
     """Charge and service at home; both run at once, the vehicle is unavailable until both end."""
 
-    charge_s: float = 60.0
+    charge_s: float = 60.0  # "home": time on the charger; "swap": time powered off while the pack is changed
     service_s: float = 120.0
     charge_below_soc: float = 0.95  # charge when landed at home below this SOC
     retrieve_s: float = 0.0  # > 0: a grounded vehicle landed away from home is carried home after this
+    #: "none": the pack never recharges (real ArduPilot); "home": charged in place at home (the paper's demo);
+    #: "swap": landed at home, powered off for charge_s, then a reboot with a full pack (time_boot_ms restarts)
+    charge: str = "none"
+
+    def __post_init__(self) -> None:
+        if self.charge not in CHARGE_MODES:
+            raise ValueError(f"charge must be one of {list(CHARGE_MODES)}, not {self.charge!r}")
+        if self.charge_s < 0 or self.service_s < 0 or self.retrieve_s < 0:
+            raise ValueError("charge_s, service_s and retrieve_s must be >= 0")
+
+
+CHARGE_MODES = ("none", "home", "swap")
+AUTOPILOTS = ("ardupilot", "px4")
+STREAM_MODES = ("request", "always")
+#: Camera component ids the mock can be (MAV_COMP_ID_CAMERA .. CAMERA6); 0 = no camera.
+CAMERA_COMPIDS = (0, 100, 101, 102, 103, 104, 105)
+#: Measured on the real ArduCopter SITL (docs/mock.md): arming refused until about 41-47 simulated s after
+#: boot; the mock's default is that delay scaled by 1/5 (SITL's usual --speedup), so demos stay fast.
+REAL_READY_S = 45.0
+DEFAULT_READY_S = REAL_READY_S / 5.0
+
+
+def parse_camera(value: int | str) -> int:
+    """A camera option ("none", "0" or a compid such as 100 / "100") as a compid, 0 = none; ValueError else."""
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text == "none":
+            return 0
+        if not text.isdigit():
+            raise ValueError(f"camera must be 'none' or a compid {list(CAMERA_COMPIDS[1:])}, not {value!r}")
+        value = int(text)
+    if isinstance(value, bool) or value not in CAMERA_COMPIDS:
+        raise ValueError(f"camera must be 'none' or a compid {list(CAMERA_COMPIDS[1:])}, not {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class AutopilotParams:
+    """The firmware personality: dialect, telemetry streams, boot readiness, payload and refusals."""
+
+    autopilot: str = "ardupilot"  # "ardupilot" (ArduCopter) or "px4" (PX4 main/sub custom modes)
+    streams: str = ""  # "request" (only HEARTBEAT until asked, ArduPilot), "always" (old mock); "" = per autopilot
+    ready_s: float = DEFAULT_READY_S  # simulated s after boot before arming is allowed (EKF and GPS ready)
+    camera: int = 100  # camera component id; 0 = no camera component
+    deny_missions: bool = False  # answer every MISSION_COUNT with MAV_MISSION_DENIED (a refusing vehicle)
+    batt_fs_low_act: int = 2  # BATT_FS_LOW_ACT: 0 none, 1 LAND, 2 RTL (ArduCopter numbering)
+    batt_fs_crt_act: int = 1  # BATT_FS_CRT_ACT: 0 none, 1 LAND, 2 RTL
+
+    def __post_init__(self) -> None:
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot must be one of {list(AUTOPILOTS)}, not {self.autopilot!r}")
+        if self.streams not in ("", *STREAM_MODES):
+            raise ValueError(f"streams must be one of {list(STREAM_MODES)}, not {self.streams!r}")
+        if not self.ready_s >= 0:
+            raise ValueError("ready_s must be >= 0")
+        if self.camera not in CAMERA_COMPIDS:
+            raise ValueError(f"camera must be 'none' or a camera compid {list(CAMERA_COMPIDS[1:])}")
+        for name in ("batt_fs_low_act", "batt_fs_crt_act"):
+            if getattr(self, name) not in (0, 1, 2):
+                raise ValueError(f"{name} must be 0 (none), 1 (LAND) or 2 (RTL)")
+
+    @property
+    def stream_mode(self) -> str:
+        """The streams behaviour in effect: ArduPilot waits to be asked, PX4 streams from boot."""
+        if self.streams:
+            return self.streams
+        return "always" if self.autopilot == "px4" else "request"
 
 
 @dataclass(frozen=True)
@@ -86,3 +153,4 @@ class VehicleSpec:
     maintenance: MaintenanceParams = field(default_factory=MaintenanceParams)
     faults: list[ScheduledFault] = field(default_factory=list)
     random_faults: RandomFaultRates | None = None
+    autopilot: AutopilotParams = field(default_factory=AutopilotParams)

@@ -18,7 +18,15 @@ from typing import Any
 from sitl_mock.battery import BatteryParams
 from sitl_mock.faults import CAMERA_HEARTBEAT_MODES, Fault, FaultKind, RandomFaultRates
 from sitl_mock.impairment import NO_IMPAIRMENT, ImpairmentParams
-from sitl_mock.params import FlightParams, MaintenanceParams, PowerParams, ScheduledFault, VehicleSpec
+from sitl_mock.params import (
+    AutopilotParams,
+    FlightParams,
+    MaintenanceParams,
+    PowerParams,
+    ScheduledFault,
+    VehicleSpec,
+    parse_camera,
+)
 
 #: ArduPilot SITL's default location (CMAC, Canberra).
 CMAC = (-35.363261, 149.165230, 584.0)
@@ -62,6 +70,7 @@ class Scenario:
     power: PowerParams = field(default_factory=PowerParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
     maintenance: MaintenanceParams = field(default_factory=MaintenanceParams)
+    autopilot: AutopilotParams = field(default_factory=AutopilotParams)
     impairment: LinkImpairment = field(default_factory=LinkImpairment)
     random_faults: RandomFaultRates | None = None
     overrides: dict[int, VehicleOverride] = field(default_factory=dict)
@@ -92,6 +101,7 @@ class Scenario:
                 power = _merge(self.power, ov.tables.get("power", {}), f"vehicle {sysid} power")
                 battery = _merge(self.battery, ov.tables.get("battery", {}), f"vehicle {sysid} battery")
                 maint = _merge(self.maintenance, ov.tables.get("maintenance", {}), f"vehicle {sysid} maintenance")
+                ap = _merge_autopilot(self.autopilot, ov.tables.get("autopilot", {}), f"vehicle {sysid} autopilot")
             except ValueError as e:
                 raise ScenarioError(f"{self.name}: {e}") from None
             home = ov.home_offset_m if ov.home_offset_m is not None else self.home_of(i)
@@ -108,6 +118,7 @@ class Scenario:
                     maintenance=maint,
                     faults=faults,
                     random_faults=self.random_faults,
+                    autopilot=ap,
                 )
             )
         return specs
@@ -149,6 +160,13 @@ def _merge(base: Any, table: Mapping[str, Any], where: str) -> Any:
         raise ValueError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
     values = {k: _convert(v, known[k], f"{where}.{k}") for k, v in table.items()}
     return dataclasses.replace(base, **values)
+
+
+def _merge_autopilot(base: AutopilotParams, table: Mapping[str, Any], where: str) -> AutopilotParams:
+    """_merge for [autopilot]: camera may be "none" or a compid number."""
+    if "camera" in table:
+        table = {**table, "camera": parse_camera(table["camera"])}
+    return _merge(base, table, where)
 
 
 def _pair(value: Any, where: str) -> tuple[float, float]:
@@ -220,6 +238,7 @@ TOP_KEYS = {
     "power",
     "battery",
     "maintenance",
+    "autopilot",
     "impairment",
     "random_faults",
     "vehicle",
@@ -265,6 +284,7 @@ def _from_dict(data: Mapping[str, Any], name: str) -> Scenario:
     sc.power = _merge(sc.power, data.get("power", {}), "power")
     sc.battery = _merge(sc.battery, data.get("battery", {}), "battery")
     sc.maintenance = _merge(sc.maintenance, data.get("maintenance", {}), "maintenance")
+    sc.autopilot = _merge_autopilot(sc.autopilot, data.get("autopilot", {}), "autopilot")
     if "impairment" in data:
         sc.impairment = _impairment(data["impairment"], "impairment")
     if "random_faults" in data:
@@ -275,7 +295,8 @@ def _from_dict(data: Mapping[str, Any], name: str) -> Scenario:
             raise ValueError(f"{where}: sysid 1..255 is required")
         extra = sorted(
             set(v)
-            - {"sysid", "initial_soc", "home_offset_m", "flight", "power", "battery", "maintenance", "impairment"}
+            - {"sysid", "initial_soc", "home_offset_m", "flight", "power", "battery", "maintenance", "autopilot"}
+            - {"impairment"}
         )
         if extra:
             raise ValueError(f"{where}: unknown key(s) {extra}")
@@ -284,7 +305,7 @@ def _from_dict(data: Mapping[str, Any], name: str) -> Scenario:
             ov.initial_soc = _soc(v["initial_soc"], f"{where}.initial_soc")
         if "home_offset_m" in v:
             ov.home_offset_m = _pair(v["home_offset_m"], f"{where}.home_offset_m")
-        for t in ("flight", "power", "battery", "maintenance"):
+        for t in ("flight", "power", "battery", "maintenance", "autopilot"):
             if t in v:
                 ov.tables[t] = dict(v[t])
         if "impairment" in v:

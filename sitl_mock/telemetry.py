@@ -22,8 +22,8 @@ class Telemetry:
         self.v = core
 
     def time_boot_ms(self) -> int:
-        """Milliseconds since boot on simulated time."""
-        return int(self.v.t * 1000.0) & 0xFFFFFFFF
+        """Milliseconds since the last boot on simulated time (restarts at a reboot)."""
+        return int((self.v.t - self.v.boot_t) * 1000.0) & 0xFFFFFFFF
 
     def system_status(self) -> int:
         """HEARTBEAT.system_status: CALIBRATING in maintenance, CRITICAL on failsafe, STANDBY landed, ACTIVE."""
@@ -45,23 +45,27 @@ class Telemetry:
 
     def msg_heartbeat(self) -> Any:
         """Autopilot HEARTBEAT."""
+        v = self.v
+        taking_off = v.phase == "takeoff"
         return M.MAVLink_heartbeat_message(
             M.MAV_TYPE_QUADROTOR,
-            M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            v.dialect.autopilot_type,
             self.base_mode(),
-            int(self.v.copter_mode),
+            v.dialect.custom_mode(v.copter_mode, taking_off),
             self.system_status(),
             3,
         )
 
     def camera_state(self) -> str:
-        """ok, critical or stop (no heartbeat)."""
+        """ok, critical, stop (a dead camera, no heartbeat) or none (no camera configured)."""
+        if not self.v.ap.camera:
+            return "none"
         return self.v.faults.effects().camera
 
     def msg_camera_heartbeat(self) -> Any | None:
         """Camera HEARTBEAT, or None when the dead camera is silent."""
         cam = self.camera_state()
-        if cam == "stop":
+        if cam in ("stop", "none"):
             return None
         status = M.MAV_STATE_CRITICAL if cam == "critical" else M.MAV_STATE_ACTIVE
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, status, 3)
@@ -69,7 +73,7 @@ class Telemetry:
     def msg_sys_status(self) -> Any:
         """SYS_STATUS with sensor bits from the faults and the battery fields."""
         present, enabled, health = self.v.faults.sensor_bits(
-            armed=self.v.armed, battery_failsafe=self.v.batt_failsafe > 0, prearm_ok=self.v.prearm_failure() is None
+            armed=self.v.armed, battery_failsafe=self.v.batt_failsafe > 0, prearm_ok=self.v.prearm_healthy()
         )
         b = self.v.battery
         return M.MAVLink_sys_status_message(
@@ -137,11 +141,18 @@ class Telemetry:
             round(self.v.heading_deg * 100) % 36000,
         )
 
+    def fix_type(self) -> int:
+        """GPS_RAW_INT.fix_type: ArduPilot SITL's simulated GPS reports 6 (RTK fixed) and 1 without GPS
+        (measured); PX4 is given an ordinary 3D fix."""
+        if not self.v.faults.effects().gps_ok:
+            return M.GPS_FIX_TYPE_NO_FIX
+        return M.GPS_FIX_TYPE_3D_FIX if self.v.ap.autopilot == "px4" else M.GPS_FIX_TYPE_RTK_FIXED
+
     def msg_gps_raw_int(self) -> Any:
-        """GPS_RAW_INT: 3D fix with 10 satellites, or no fix when GPS is lost."""
+        """GPS_RAW_INT: a fix with 10 satellites, or fix_type 1 with 3 satellites and no position when lost."""
         lat, lon, alt = self.v.position
         ok = self.v.faults.effects().gps_ok
-        fix = M.GPS_FIX_TYPE_3D_FIX if ok else M.GPS_FIX_TYPE_NO_FIX
+        fix = self.fix_type()
         gs = math.hypot(self.v.vx, self.v.vy)
         return M.MAVLink_gps_raw_int_message(
             int(self.v.t * 1e6),
@@ -153,12 +164,32 @@ class Telemetry:
             200 if ok else UINT16_MAX,
             round(gs * 100),
             round(self.v.heading_deg * 100) % 36000,
-            10 if ok else 0,
+            10 if ok else 3,
         )
+
+    def ekf_flags(self) -> int:
+        """EKF_STATUS_REPORT.flags as ArduCopter SITL reports them (measured, docs/mock.md): 831 = attitude,
+        velocities, horizontal positions (relative, absolute, predicted) and vertical position once the EKF is
+        ready; 167 = attitude, velocities, vertical position and CONST_POS_MODE before that or without GPS."""
+        ready = (
+            M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT | M.EKF_POS_HORIZ_REL
+            | M.EKF_POS_HORIZ_ABS | M.EKF_POS_VERT_ABS | M.EKF_PRED_POS_HORIZ_REL | M.EKF_PRED_POS_HORIZ_ABS
+        )  # fmt: skip
+        waiting = M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT | M.EKF_POS_VERT_ABS
+        waiting |= M.EKF_CONST_POS_MODE
+        if self.v.ready and self.v.faults.effects().gps_ok:
+            return ready
+        return waiting
+
+    def msg_ekf_status_report(self) -> Any:
+        """EKF_STATUS_REPORT: flags, and variances that grow past 1 without a position fix."""
+        good = self.ekf_flags() & M.EKF_POS_HORIZ_ABS
+        pos_var = 0.02 if good else 1.2
+        return M.MAVLink_ekf_status_report_message(self.ekf_flags(), 0.02, pos_var, 0.02, 0.01, 0.0, 0.0)
 
     def msg_mission_current(self) -> Any:
         """MISSION_CURRENT: seq, total (items excluding home), mission_state, mission_mode (1 in AUTO)."""
-        n = self.v.mission_server.count() - 1
+        n = self.v.mission_server.count() - self.v.mission_server.first_seq
         total = n if n > 0 else UINT16_MAX
         return M.MAVLink_mission_current_message(
             self.v.mission_seq,
@@ -259,4 +290,5 @@ STREAM_BUILDERS: dict[int, Callable[[Telemetry], Any]] = {
     M.MAVLINK_MSG_ID_GPS_RAW_INT: Telemetry.msg_gps_raw_int,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: Telemetry.msg_mission_current,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Telemetry.msg_extended_sys_state,
+    M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: Telemetry.msg_ekf_status_report,
 }

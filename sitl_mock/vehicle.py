@@ -20,14 +20,15 @@ __all__ = ["Emit", "FlightParams", "MaintenanceParams", "PowerParams", "Schedule
 
 
 class Vehicle(VehicleCore):
-    """A mock ArduCopter (autopilot compid 1 + camera compid 100) with battery, faults and a mission server."""
+    """A mock copter (autopilot compid 1, a camera unless configured away) with battery, faults and missions."""
 
     def __init__(self, sysid: int, **kw: Any) -> None:
         super().__init__(sysid, **kw)
         self.telemetry = Telemetry(self)
-        self.streams = Streams()
+        self.streams = Streams(self.ap.stream_mode)
         self.commands = Commands(self, self.telemetry, self.streams)
         self.on_mission_current = lambda: self.send(self.telemetry.msg_mission_current())
+        self.on_reboot = self.streams.reset
 
     # ----- incoming
     def handle(self, msg: Any, dest: Hashable) -> None:
@@ -97,3 +98,7 @@ class Vehicle(VehicleCore):
     def msg_home_position(self) -> Any:
         """HOME_POSITION."""
         return self.telemetry.msg_home_position()
+
+    def msg_ekf_status_report(self) -> Any:
+        """EKF_STATUS_REPORT."""
+        return self.telemetry.msg_ekf_status_report()

@@ -12,7 +12,6 @@ from sitl_mock.faults import BASE_SENSORS, Fault, FaultKind, FaultSet, RandomFau
 GYRO, GYRO2 = M.MAV_SYS_STATUS_SENSOR_3D_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO2
 ACC, ACC2 = M.MAV_SYS_STATUS_SENSOR_3D_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL2
 MAG, MAG2 = M.MAV_SYS_STATUS_SENSOR_3D_MAG, M.MAV_SYS_STATUS_SENSOR_3D_MAG2
-GPS, XY = M.MAV_SYS_STATUS_SENSOR_GPS, M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
 PROP = M.MAV_SYS_STATUS_SENSOR_PROPULSION
 MOT, ATT, YAW = (
     M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,
@@ -30,7 +29,7 @@ PREARM, BATT = M.MAV_SYS_STATUS_PREARM_CHECK, M.MAV_SYS_STATUS_SENSOR_BATTERY
 EXPECTED = [
     (Fault(FaultKind.MOTOR_DEGRADED), PROP),
     (Fault(FaultKind.MOTOR_FAILED), PROP | MOT | ATT | YAW),
-    (Fault(FaultKind.GPS_LOST), GPS | XY),
+    (Fault(FaultKind.GPS_LOST), 0),  # real ArduCopter keeps the GPS bits healthy (fix_type and EKF show it)
     (Fault(FaultKind.COMPASS_FAILED, redundant=True), MAG),
     (Fault(FaultKind.COMPASS_FAILED), MAG | MAG2 | YAW),
     (Fault(FaultKind.GYRO_FAILED, redundant=True), GYRO),
@@ -44,7 +43,7 @@ EXPECTED = [
 def test_healthy_vehicle_bits() -> None:
     present, enabled, health = FaultSet().sensor_bits(armed=False, battery_failsafe=False, prearm_ok=True)
     assert present == enabled == health == BASE_SENSORS
-    for bit in (GYRO, GYRO2, ACC, ACC2, MAG, MAG2, GPS, MOT, PROP, AHRS, BATT, PREARM):
+    for bit in (GYRO, GYRO2, ACC, ACC2, MAG, MAG2, M.MAV_SYS_STATUS_SENSOR_GPS, MOT, PROP, AHRS, BATT, PREARM):
         assert present & bit
     assert not present & M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER  # SITL-like: no RC
 
@@ -60,7 +59,7 @@ def test_battery_failsafe_prearm_and_armed_bits() -> None:
     _, enabled, health = FaultSet().sensor_bits(armed=True, battery_failsafe=True, prearm_ok=False)
     assert not health & BATT
     assert not health & PREARM
-    assert not enabled & PREARM  # pre-arm checks do not run while armed
+    assert enabled & PREARM  # real ArduCopter keeps the bit enabled when armed (measured, docs/mock.md)
 
 
 def test_effects() -> None:

@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_mock_support import GCS_COMPID, Gcs, M, free_port, item, plan
+from test_mock_support import ARDUPILOT_OLD, GCS_COMPID, Gcs, M, free_port, item, plan
 
 from sitl_mock import Fleet
 
@@ -32,7 +32,7 @@ def gcs2() -> Iterator[Gcs]:
 
 
 def test_discovery_components_and_own_ports(gcs: Gcs) -> None:
-    with Fleet(n=3, outs=[gcs.url], speed=5.0) as fleet:
+    with Fleet(n=3, outs=[gcs.url], speed=5.0, **ARDUPILOT_OLD) as fleet:
         gcs.discover([1, 2, 3])
         gcs.pump(0.5)
         comps = {(m.get_srcSystem(), m.get_srcComponent()) for _, m in gcs.of("HEARTBEAT")}
@@ -43,7 +43,7 @@ def test_discovery_components_and_own_ports(gcs: Gcs) -> None:
 
 
 def test_mission_round_trip_int_and_legacy(gcs: Gcs) -> None:
-    with Fleet(n=2, outs=[gcs.url], speed=5.0):
+    with Fleet(n=2, outs=[gcs.url], speed=5.0, **ARDUPILOT_OLD):
         gcs.discover([1, 2])
         items = plan((100, 0, 20), (100, 100, 30), land=True)
         assert gcs.upload(1, items) == M.MAV_MISSION_ACCEPTED
@@ -70,7 +70,7 @@ def test_mission_round_trip_int_and_legacy(gcs: Gcs) -> None:
 
 
 def test_mission_errors_over_the_wire(gcs: Gcs, gcs2: Gcs) -> None:
-    with Fleet(n=1, outs=[gcs.url, gcs2.url], speed=5.0):
+    with Fleet(n=1, outs=[gcs.url, gcs2.url], speed=5.0, **ARDUPILOT_OLD):
         gcs.discover([1])
         gcs2.discover([1])
         # NO_SPACE (default capacity 700 items including home)
@@ -102,7 +102,7 @@ def test_mission_errors_over_the_wire(gcs: Gcs, gcs2: Gcs) -> None:
 
 
 def test_rerequest_after_a_lost_item(gcs: Gcs) -> None:
-    with Fleet(n=1, outs=[gcs.url], speed=1.0):
+    with Fleet(n=1, outs=[gcs.url], speed=1.0, **ARDUPILOT_OLD):
         gcs.discover([1])
         gcs.send(1, M.MAVLink_mission_count_message(1, 1, 2, 0))
         t0 = time.monotonic()
@@ -115,7 +115,7 @@ def test_rerequest_after_a_lost_item(gcs: Gcs) -> None:
 
 
 def test_commands_flight_and_progress(gcs: Gcs) -> None:
-    with Fleet(n=2, outs=[gcs.url], speed=20.0) as fleet:
+    with Fleet(n=2, outs=[gcs.url], speed=20.0, **ARDUPILOT_OLD) as fleet:
         gcs.discover([1, 2])
         assert gcs.upload(2, plan((60, 0, 15), land=True, target=2)) == M.MAV_MISSION_ACCEPTED
         ack = gcs.command(2, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
@@ -158,8 +158,9 @@ def test_commands_flight_and_progress(gcs: Gcs) -> None:
 
 
 def test_fault_shows_in_statustext_bits_and_camera(gcs: Gcs) -> None:
-    with Fleet(n=2, outs=[gcs.url], speed=10.0) as fleet:
+    with Fleet(n=2, outs=[gcs.url], speed=10.0, **ARDUPILOT_OLD) as fleet:
         gcs.discover([1, 2])
+        fleet.inject_fault(2, "compass_failed")
         fleet.inject_fault(2, "gps_lost")
         fleet.inject_fault(2, "camera_dead", camera="critical")
         gcs.expect("STATUSTEXT", 2, text="GPS 1: lost fix")
@@ -167,23 +168,27 @@ def test_fault_shows_in_statustext_bits_and_camera(gcs: Gcs) -> None:
             lambda m: (
                 m.get_type() == "SYS_STATUS"
                 and m.get_srcSystem() == 2
-                and not m.onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS
+                and not m.onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_3D_MAG
             )
         )
-        assert ss.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_GPS
-        assert ss.onboard_control_sensors_enabled & M.MAV_SYS_STATUS_SENSOR_GPS
+        assert ss.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_3D_MAG
+        assert ss.onboard_control_sensors_enabled & M.MAV_SYS_STATUS_SENSOR_3D_MAG
+        # a lost GPS leaves SYS_STATUS's GPS bits healthy, as real ArduCopter does; GPS_RAW_INT tells
+        assert ss.onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS
+        assert gcs.expect("GPS_RAW_INT", 2).fix_type == M.GPS_FIX_TYPE_NO_FIX
         cam = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 2 and m.get_srcComponent() == 100)
         assert cam.system_status == M.MAV_STATE_CRITICAL
         ap = gcs.expect("HEARTBEAT", 2, type=M.MAV_TYPE_QUADROTOR)
-        assert ap.system_status == M.MAV_STATE_CRITICAL  # GPS lost counts as a failsafe condition
+        assert ap.system_status == M.MAV_STATE_CRITICAL  # a total compass failure counts as flight-critical
         healthy = gcs.expect("SYS_STATUS", 1)
         assert healthy.onboard_control_sensors_health == healthy.onboard_control_sensors_present
+        assert gcs.expect("GPS_RAW_INT", 1).fix_type == M.GPS_FIX_TYPE_RTK_FIXED  # SITL's simulated GPS
 
 
 @pytest.mark.parametrize("kind", ["udpin", "tcpin"])
 def test_listening_links_one_port_per_vehicle(kind: str) -> None:
     base = free_port(socket.SOCK_DGRAM if kind == "udpin" else socket.SOCK_STREAM)
-    with Fleet(n=2, outs=[f"{kind}:127.0.0.1:{base}"], speed=5.0) as fleet:
+    with Fleet(n=2, outs=[f"{kind}:127.0.0.1:{base}"], speed=5.0, **ARDUPILOT_OLD) as fleet:
         assert [a[0][1] for a in (fleet.local_addresses(1), fleet.local_addresses(2))] == [base, base + 1]
         for i, sysid in enumerate((1, 2)):
             mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -215,7 +220,7 @@ def test_tcp_client_link_connects_and_reconnects() -> None:
     srv.listen(4)
     srv.settimeout(3)
     port = srv.getsockname()[1]
-    with Fleet(n=1, outs=[f"tcp:127.0.0.1:{port}"], speed=5.0):
+    with Fleet(n=1, outs=[f"tcp:127.0.0.1:{port}"], speed=5.0, **ARDUPILOT_OLD):
         for _ in range(2):  # second round: after we drop the connection the vehicle dials again
             conn, _ = srv.accept()
             conn.settimeout(2)
@@ -235,7 +240,7 @@ def test_tcp_client_link_connects_and_reconnects() -> None:
 def test_impairment_loss_and_corruption(gcs: Gcs, tmp_path: Path) -> None:
     sc = tmp_path / "lossy.toml"
     sc.write_text("[[vehicle]]\nsysid = 2\n[vehicle.impairment.down]\nloss_pct = 50\ncorrupt_pct = 20\n")
-    with Fleet(n=2, outs=[gcs.url], scenario=sc, speed=20.0) as fleet:
+    with Fleet(n=2, outs=[gcs.url], scenario=sc, speed=20.0, **ARDUPILOT_OLD) as fleet:
         gcs.discover([1, 2])
         gcs.pump(2.0)
         n1 = len(gcs.of("GLOBAL_POSITION_INT", 1))

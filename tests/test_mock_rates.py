@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from test_mock_support import Gcs
+from test_mock_support import ARDUPILOT_OLD, Gcs
 
 from sitl_mock import Fleet
 
@@ -25,7 +25,7 @@ STREAMS = [  # (type, component, Hz at speed 1)
 def test_stream_rates(speed: float, window: float) -> None:
     gcs = Gcs()
     try:
-        with Fleet(n=2, outs=[gcs.url], speed=speed):
+        with Fleet(n=2, outs=[gcs.url], speed=speed, **ARDUPILOT_OLD):
             gcs.discover([1, 2])
             mark = len(gcs.log)
             gcs.pump(window)

@@ -20,7 +20,7 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_mock_support import Gcs
+from test_mock_support import ARDUPILOT_OLD, Gcs
 
 from gcs_assign.mavlink import signing as station_signing
 from sitl_mock import Fleet
@@ -317,7 +317,9 @@ def test_fleet_signs_every_frame_of_both_components_on_every_link() -> None:
     a, b = Gcs(), Gcs()
     verifier = station_signing.Verifier(station_signing.SigningConfig(KEY, require=True))
     try:
-        with Fleet(n=2, outs=[a.url, b.url], scenario="builtin:case1", speed=50.0, signing_key=KEY) as fleet:
+        with Fleet(
+            n=2, outs=[a.url, b.url], scenario="builtin:case1", speed=50.0, signing_key=KEY, **ARDUPILOT_OLD
+        ) as fleet:
             a.discover([1, 2])
             b.discover([1, 2])
             a.pump(2.0)
@@ -355,7 +357,9 @@ def test_pymavlink_with_the_key_accepts_the_mock(tmp_path: Path) -> None:
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250, dialect="ardupilotmega")
     try:
         conn.setup_signing(KEY, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
-        with Fleet(n=1, outs=[f"udpout:127.0.0.1:{port}"], signing_key=KEY, require_signing=True) as fleet:
+        with Fleet(
+            n=1, outs=[f"udpout:127.0.0.1:{port}"], signing_key=KEY, require_signing=True, **ARDUPILOT_OLD
+        ) as fleet:
             hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
             assert hb is not None and hb._signed and hb.get_srcSystem() == 1
             conn.target_system, conn.target_component = 1, 1
@@ -370,7 +374,7 @@ def test_pymavlink_with_the_key_accepts_the_mock(tmp_path: Path) -> None:
 
 @pytest.mark.integration
 def test_require_rejects_unsigned_bad_and_replayed_commands(gcs: SignedGcs) -> None:
-    with Fleet(n=1, outs=[gcs.url], signing_key=KEY, require_signing=True) as fleet:
+    with Fleet(n=1, outs=[gcs.url], signing_key=KEY, require_signing=True, **ARDUPILOT_OLD) as fleet:
         v = fleet.vehicle(1)
         gcs.discover([1])
         # signed: obeyed, and the answer is signed
@@ -412,7 +416,7 @@ def test_require_rejects_unsigned_bad_and_replayed_commands(gcs: SignedGcs) -> N
 
 @pytest.mark.integration
 def test_without_require_unsigned_is_obeyed_but_bad_signatures_are_not(gcs: SignedGcs) -> None:
-    with Fleet(n=1, outs=[gcs.url], signing_key=KEY) as fleet:
+    with Fleet(n=1, outs=[gcs.url], signing_key=KEY, **ARDUPILOT_OLD) as fleet:
         v = fleet.vehicle(1)
         gcs.discover([1])
         gcs.sign_with(None)
@@ -429,7 +433,7 @@ def test_without_require_unsigned_is_obeyed_but_bad_signatures_are_not(gcs: Sign
 
 @pytest.mark.integration
 def test_vehicle_adopts_a_gcs_timestamp_ahead_of_its_clock(gcs: SignedGcs) -> None:
-    with Fleet(n=1, outs=[gcs.url], signing_key=KEY, require_signing=True):
+    with Fleet(n=1, outs=[gcs.url], signing_key=KEY, require_signing=True, **ARDUPILOT_OLD):
         gcs.discover([1])
         ahead = now_ts() + 30 * TICKS_PER_S  # a GCS clock 30 s fast: within the new-stream tolerance
         gcs.mav.signing.timestamp = ahead
@@ -451,7 +455,7 @@ def test_fleet_signing_arguments() -> None:
         Fleet(n=1, signing_key=b"short")
     with pytest.raises(ValueError, match="needs a signing key"):
         Fleet(n=1, require_signing=True)
-    f = Fleet(n=2, outs=["udpout:127.0.0.1:14550", "udpout:127.0.0.1:14560"], signing_key=KEY)
+    f = Fleet(n=2, outs=["udpout:127.0.0.1:14550", "udpout:127.0.0.1:14560"], signing_key=KEY, **ARDUPILOT_OLD)
     assert [ls.signing.link_id for ls in f.links[2]] == [0, 1]
     assert f.vehicle(1).signing is not f.vehicle(2).signing
     assert f.links[1][0].signing.clock is f.links[1][1].signing.clock  # one clock per vehicle

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_mock_support import Gcs, M, plan
+from test_mock_support import ARDUPILOT_OLD, Gcs, M, plan
 
 from sitl_mock import Fleet
 
@@ -37,7 +37,7 @@ def test_soak_upload_and_fly_every_vehicle(tmp_path: Path) -> None:
     )
     gcs = Gcs()
     try:
-        with Fleet(n=N, outs=[gcs.url], scenario=sc, speed=10.0, seed=5) as fleet:
+        with Fleet(n=N, outs=[gcs.url], scenario=sc, speed=10.0, seed=5, **ARDUPILOT_OLD) as fleet:
             gcs.discover(list(range(1, N + 1)), timeout=15)
             mode = (M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
             for sysid in range(1, N + 1):

@@ -18,10 +18,14 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock.geo import LocalFrame
+from sitl_mock.params import AutopilotParams, MaintenanceParams
 from sitl_mock.vehicle import Vehicle
 
 M = mavlink
 GCS_SYSID, GCS_COMPID = 255, 190
+#: Fleet options of the mock before it learned real ArduCopter's boot: streams from boot, armable at once.
+#: Tests of other behaviour (protocol, rates, signing, soak) use them; tests of the boot itself do not.
+ARDUPILOT_OLD: dict[str, Any] = {"streams": "always", "ready_s": 0.0}
 ORIGIN = (-35.363261, 149.165230, 584.0)
 
 
@@ -54,9 +58,15 @@ class FakeClock:
 
 
 class Harness:
-    """A Vehicle without sockets: messages in via handle(), everything it emits collected."""
+    """A Vehicle without sockets: messages in via handle(), everything it emits collected.
+
+    Most tests fly rather than boot, so unless `autopilot` is given the vehicle is ready to arm at once
+    (ready_s 0) and, unless `maintenance` is given, it charges at home as the paper's demo does.
+    """
 
     def __init__(self, sysid: int = 1, **kw: Any) -> None:
+        kw.setdefault("autopilot", AutopilotParams(ready_s=0.0))
+        kw.setdefault("maintenance", MaintenanceParams(charge="home"))
         self.clock = FakeClock()
         self.out: list[tuple[int, Any, Any]] = []
         self.frame = LocalFrame(ORIGIN[0], ORIGIN[1])

@@ -300,7 +300,7 @@ def test_arming_refused_with_low_battery() -> None:
 
 # ------------------------------------------------------------------------------------------ maintenance
 def test_charge_and_service_at_home() -> None:
-    h = Harness(initial_soc=0.5, maintenance=MaintenanceParams(charge_s=30, service_s=60))
+    h = Harness(initial_soc=0.5, maintenance=MaintenanceParams(charge="home", charge_s=30, service_s=60))
     h.v.inject_fault(Fault(FaultKind.CAMERA_DEAD))
     assert h.v.msg_camera_heartbeat().system_status == M.MAV_STATE_CRITICAL
     assert h.set_mode(RTL) == ACC  # landed at home: RTL starts charge + service
@@ -330,7 +330,7 @@ def test_charge_and_service_at_home() -> None:
 
 
 def test_landing_at_home_after_a_flight_starts_charging() -> None:
-    h = Harness(maintenance=MaintenanceParams(charge_below_soc=0.999, charge_s=10))
+    h = Harness(maintenance=MaintenanceParams(charge="home", charge_below_soc=0.999, charge_s=10))
     airborne(h, 10)
     h.set_mode(RTL)
     h.run_until(lambda: h.v.landed, 60)
@@ -400,9 +400,9 @@ def test_gps_lost_lands_and_blocks_position_modes() -> None:
     h.command(M.MAV_CMD_MISSION_START)
     h.run(12)
     h.v.inject_fault(Fault(FaultKind.GPS_LOST))
-    assert h.v.mode == "LAND" and "EKF failsafe: changed to LAND" in h.texts()
+    assert h.v.mode == "LAND" and "EKF Failsafe: changed to LAND Mode" in h.texts()
     raw = h.v.msg_gps_raw_int()
-    assert raw.fix_type == M.GPS_FIX_TYPE_NO_FIX and raw.satellites_visible == 0
+    assert raw.fix_type == M.GPS_FIX_TYPE_NO_FIX and raw.satellites_visible == 3  # as real SITL reports it
     h.run_until(lambda: h.v.landed, 60)
     for mode in (GUIDED, AUTO, RTL, CopterMode.LOITER):
         assert h.set_mode(mode) == FAILED
@@ -439,7 +439,10 @@ def test_non_redundant_imu_failure_lands() -> None:
     assert h.v.mode == "LAND"
     sys_status = h.v.msg_sys_status()
     assert not sys_status.onboard_control_sensors_health & M.MAV_SYS_STATUS_AHRS
-    assert not sys_status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    # pre-arm checks run only disarmed: in flight the bit keeps the result it armed with (real ArduCopter)
+    assert sys_status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    h.run_until(lambda: h.v.landed and not h.v.armed, 60)
+    assert not h.v.msg_sys_status().onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
 
 
 def test_silent_dead_camera() -> None:
