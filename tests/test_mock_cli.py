@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_mock_support import Gcs
+from test_mock_support import Gcs, free_port
 
 from sitl_mock.cli import main
 
@@ -94,3 +94,42 @@ def test_scenario_file_error(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     p.write_text("[flight]\nspeedy = 1\n")
     assert main(["--scenario", str(p), "--duration", "0"]) == 2
     assert "speedy" in capsys.readouterr().err
+
+
+def test_help_names_defaults_units_and_every_option(capsys: pytest.CaptureFixture[str]) -> None:
+    from sitl_mock.cli import build_parser
+
+    parser = build_parser()
+    for action in parser._actions:
+        assert action.help, f"{action.option_strings} has no help"
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: udpout:127.0.0.1:14550)" in text
+    assert "simulated seconds" in text and "--camera none|COMPID" in text and "--autopilot {ardupilot,px4}" in text
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--out", "udpout:127.0.0.1:99999"], "port out of range"),
+        (["--out", "udpin:0.0.0.0:65535", "--vehicles", "2"], "above 65535"),
+        (["--out", "udpout:127.0.0.1:port"], "not a number"),
+        (["--camera", "7"], "camera must be"),
+        (["--ready-s", "-1"], "--ready-s"),
+    ],
+)
+def test_bad_port_and_options_exit_2_with_one_line(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main([*argv, "--duration", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("sitl-mock: error:") and message in err and "\n" not in err
+
+
+def test_duration_counts_simulated_seconds(capsys: pytest.CaptureFixture[str]) -> None:
+    port = free_port()
+    assert main(["--out", f"udpout:127.0.0.1:{port}", "--speed", "20", "--duration", "10", "--camera", "none"]) == 0
+    err = capsys.readouterr().err
+    simulated = float(err.rsplit("stopped after ", 1)[1].split()[0])
+    assert 10.0 <= simulated < 12.0  # 10 simulated s at speed 20 (half a wall second), not 10 wall s

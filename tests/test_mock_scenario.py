@@ -121,3 +121,38 @@ def test_missing_file_and_builtin() -> None:
         load_scenario("/nonexistent/x.toml")
     with pytest.raises(ScenarioError, match="have: case1"):
         load_scenario("builtin:zzz")
+
+
+def test_autopilot_table_camera_none_and_per_vehicle_personality(tmp_path: Path) -> None:
+    p = tmp_path / "px4.toml"
+    p.write_text(
+        '[autopilot]\ncamera = "none"\nready_s = 3.0\n\n[maintenance]\ncharge = "swap"\n\n'
+        '[[vehicle]]\nsysid = 2\nautopilot = { autopilot = "px4", camera = 100, deny_missions = true }\n'
+    )
+    a, b = load_scenario(p).vehicle_specs(2)
+    assert (a.autopilot.autopilot, a.autopilot.camera, a.autopilot.ready_s) == ("ardupilot", 0, 3.0)
+    assert (b.autopilot.autopilot, b.autopilot.camera, b.autopilot.deny_missions) == ("px4", 100, True)
+    assert a.autopilot.stream_mode == "request" and b.autopilot.stream_mode == "always"
+    assert a.maintenance.charge == b.maintenance.charge == "swap"
+
+
+def test_paper_scenarios_charge_at_home_and_defaults_never_charge() -> None:
+    assert load_scenario("builtin:case1").maintenance.charge == "home"
+    assert load_scenario(None).maintenance.charge == "none"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('[autopilot]\ncamera = "yes"\n', "camera must be"),
+        ('[autopilot]\nautopilot = "inav"\n', "autopilot must be"),
+        ('[autopilot]\nstreams = "sometimes"\n', "streams must be"),
+        ('[maintenance]\ncharge = "solar"\n', "charge must be"),
+        ("[autopilot]\nbatt_fs_low_act = 5\n", "batt_fs_low_act"),
+    ],
+)
+def test_autopilot_option_errors(tmp_path: Path, text: str, message: str) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(p)
