@@ -34,6 +34,7 @@ NAMES = {
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT",
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
+    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: "EKF_STATUS_REPORT",
     mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED: "MISSION_ITEM_REACHED",
     mavlink.MAVLINK_MSG_ID_STATUSTEXT: "STATUSTEXT",
 }
@@ -97,6 +98,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--idle", action="store_true", help="leave the vehicles landed (default: all fly a mission)")
+    ap.add_argument(
+        "--streams",
+        choices=("always", "request"),
+        default="always",
+        help="always: every vehicle streams its full telemetry set (the load a station asks for; default); "
+        "request: only HEARTBEAT, as ArduPilot before a GCS asks",
+    )
     ap.add_argument("--check", action="store_true", help=f"exit 1 when the process uses >= {TARGET_PCT:g} %% of a core")
     args = ap.parse_args(argv)
 
@@ -110,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     proc.start()
     sock.close()
 
-    fleet = Fleet(n=args.vehicles, outs=[f"udpout:127.0.0.1:{port}"], speed=args.speed, seed=1)
+    # ready_s 0: the vehicles arm at once (the boot wait would only delay the flying load being measured)
+    fleet = Fleet(
+        n=args.vehicles, outs=[f"udpout:127.0.0.1:{port}"], speed=args.speed, seed=1, streams=args.streams, ready_s=0.0
+    )
     ru0 = resource.getrusage(resource.RUSAGE_SELF)
     w0 = time.monotonic()
     fleet.start()
