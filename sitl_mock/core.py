@@ -517,14 +517,14 @@ class VehicleCore:
         return used
 
     def reboot(self, full_pack: bool = False) -> bool:
-        """A power cycle (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, or the end of a battery swap); False when armed.
+        """A power cycle (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, or the end of a battery swap); False when armed/lost.
 
         time_boot_ms restarts, streams return to their boot state, the EKF/GPS wait starts again, the mode is
         the initial one and home is where the vehicle stands; the stored mission survives (it is in storage).
         full_pack: a fresh battery (a swap); a plain reboot keeps the pack as it is.
         """
-        if self.armed and not self.lost:
-            return False
+        if self.armed or self.lost:
+            return False  # a lost vehicle (crashed, empty) does not come back
         self.powered = True
         self.swap_left = 0.0
         self.boot_t = self.t

@@ -344,7 +344,7 @@ class Fleet:
         return box["value"]
 
     def reboot(self, sysid: int, full_pack: bool = False) -> bool:
-        """Power-cycle one vehicle now (thread-safe); full_pack = a battery swap. False when it is armed."""
+        """Power-cycle one vehicle now (thread-safe); full_pack = a battery swap. False when armed or lost."""
         return self.call(lambda: self.vehicle(sysid).reboot(full_pack=full_pack))
 
     def inject_fault(

@@ -38,29 +38,39 @@ STREAM_GROUPS = {
 
 
 class Probe:
-    """One real instance and a pymavlink connection to it; every finding goes to stdout as JSON."""
+    """A pymavlink connection to one vehicle (sysid 1), and the process behind it when we started it."""
 
-    def __init__(self, binary: Path, speedup: float, instance: int, port: int) -> None:
-        self.dir = Path(tempfile.mkdtemp(prefix="realprobe-"))
-        shutil.copy(binary.parent / "quad10ah.json", self.dir / "quad10ah.json")
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    def __init__(self, conn: Any, proc: subprocess.Popen[bytes] | None = None, workdir: Path | None = None) -> None:
+        self.conn = conn
+        self.proc = proc
+        self.dir = workdir
+        self.last: dict[str, Any] = {}
+        self.texts: list[tuple[float, str]] = []
+        self.boot_ms = 0
+
+    @classmethod
+    def start_real(cls, binary: Path, speedup: float, instance: int, port: int) -> Probe:
+        """Start the real SITL in a fresh temporary directory, sending to loopback UDP `port`."""
+        workdir = Path(tempfile.mkdtemp(prefix="realprobe-"))
+        shutil.copy(binary.parent / "quad10ah.json", workdir / "quad10ah.json")
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
         cmd = [
             str(binary.resolve()), "--model", "+:quad10ah.json", "--speedup", str(speedup), "-I", str(instance),
             "--sysid", "1", "--home", "-35.363261,149.165230,584,353",
             "--defaults", str((binary.parent / "copter.parm").resolve()),
             "--serial0", f"udpclient:127.0.0.1:{port}",
         ]  # fmt: skip
-        self.proc = subprocess.Popen(cmd, cwd=self.dir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        self.last: dict[str, Any] = {}
-        self.texts: list[tuple[float, str]] = []
-        self.boot_ms = 0
+        proc = subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return cls(conn, proc, workdir)
 
     def close(self) -> None:
-        """Kill the instance (by pid) and remove its directory."""
-        if self.proc.poll() is None:
+        """Kill the instance we started (by pid), remove its directory, close the connection."""
+        if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(5)
-        shutil.rmtree(self.dir, ignore_errors=True)
+        if self.dir is not None:
+            shutil.rmtree(self.dir, ignore_errors=True)
+        self.conn.close()
 
     def say(self, what: str, **data: Any) -> None:
         """One finding as a JSON line, stamped with the vehicle's simulated seconds since boot."""
@@ -153,7 +163,7 @@ def arm_until_ready(p: Probe, args: argparse.Namespace) -> float | None:
 
 def run(args: argparse.Namespace) -> int:
     """The probe sequence: streams off, groups, readiness over time, RTL on the ground, GPS loss, reboot."""
-    p = Probe(Path(args.binary), args.speedup, args.instance, args.port)
+    p = Probe.start_real(Path(args.binary), args.speedup, args.instance, args.port)
     try:
         seen = p.pump(args.quiet_s)
         p.say("unrequested", types=sorted(seen))
