@@ -100,6 +100,7 @@ class VehicleCore:
         self._random = RandomFaults(random_faults, self.rng) if random_faults else None
         self.batt_failsafe = 0  # latched battery failsafe level: 0 none, 1 low (RTL), 2 critical (LAND)
         self.gps_failsafe = False
+        self.gps_lost_t: float | None = None  # sim time GPS was lost airborne, until the EKF failsafe
         # maintenance (charge/service at home)
         self.charge_left = 0.0
         self.swap_left = 0.0  # powered off while the pack is swapped ("swap" charge mode)
@@ -297,6 +298,8 @@ class VehicleCore:
         if abs(self.vx) + abs(self.vy) > 0.1:
             self.heading_deg = math.degrees(math.atan2(self.vx, self.vy)) % 360.0
         self._consume(used)
+        if self.gps_lost_t is not None and not self.gps_failsafe:
+            self._apply_fault_effects()  # waiting for the EKF failsafe
         if task.done and self._plan and self._plan[0] is task:
             self._plan.popleft()
             cb = None
@@ -435,6 +438,7 @@ class VehicleCore:
                     self.text(SEV.MAV_SEVERITY_INFO, f"{item[1].value} recovered")
                     if item[1] is FaultKind.GPS_LOST:
                         self.gps_failsafe = False  # the EKF failsafe clears once the EKF has GPS again
+                        self.gps_lost_t = None
         if self._random is not None and self._random.next_time() <= t:
             for f in self._random.due(t, self.airborne):
                 self.inject_fault(f)
@@ -451,6 +455,7 @@ class VehicleCore:
         """Remove every fault (what service does)."""
         self.faults.clear()
         self.gps_failsafe = False
+        self.gps_lost_t = None
 
     def _apply_fault_effects(self) -> None:
         eff = self.faults.effects()
@@ -458,8 +463,13 @@ class VehicleCore:
             return
         if eff.must_land and self._mode is not CopterMode.LAND and not self.landing():
             self._force_mode(CopterMode.LAND)
-        elif not eff.gps_ok and self._mode in GPS_MODES:
+        elif not eff.gps_ok and self._mode in GPS_MODES and not self.gps_failsafe:
+            if self.gps_lost_t is None:
+                self.gps_lost_t = self.t  # the EKF dead-reckons until its variances grow too large
+            if self.t - self.gps_lost_t < self.params.ekf_failsafe_s - EPS:
+                return
             self.gps_failsafe = True
+            self.text(SEV.MAV_SEVERITY_CRITICAL, "EKF variance")
             if self.params.gps_lost_action == "land":
                 self.text(SEV.MAV_SEVERITY_CRITICAL, "EKF Failsafe: changed to LAND Mode")
                 self._force_mode(CopterMode.LAND)

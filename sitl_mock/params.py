@@ -29,11 +29,14 @@ class FlightParams:
     mission_capacity: int = 700  # items including home (NO_SPACE above)
     home_radius: float = 10.0  # m: "at home" for charge/service
     gps_lost_action: str = "land"  # "land" (EKF failsafe, ArduPilot default) or "hold" (ALT_HOLD)
+    ekf_failsafe_s: float = 7.0  # GPS lost airborne: EKF failsafe after this long (measured 6-9 s in SITL)
 
     def __post_init__(self) -> None:
         for name in ("cruise_speed", "climb_rate", "descent_rate", "land_speed", "fall_speed"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0")
+        if not self.ekf_failsafe_s >= 0:
+            raise ValueError("ekf_failsafe_s must be >= 0")
         if self.gps_lost_action not in ("land", "hold"):
             raise ValueError("gps_lost_action must be 'land' or 'hold'")
         if self.mission_capacity < 1:

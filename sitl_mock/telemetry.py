@@ -177,8 +177,9 @@ class Telemetry:
         )  # fmt: skip
         waiting = M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT | M.EKF_POS_VERT_ABS
         waiting |= M.EKF_CONST_POS_MODE
-        if self.v.ready and self.v.faults.effects().gps_ok:
-            return ready
+        v = self.v
+        if v.ready and (v.faults.effects().gps_ok or (v.airborne and v.gps_lost_t is not None and not v.gps_failsafe)):
+            return ready  # the EKF trusts its dead reckoning until its failsafe (flags 831 then, measured)
         return waiting
 
     def msg_ekf_status_report(self) -> Any:

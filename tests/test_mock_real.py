@@ -155,7 +155,10 @@ def test_gps_lost_in_flight_as_real_ardupilot() -> None:
     h.command(ARM, 1)
     h.command(M.MAV_CMD_MISSION_START)
     h.run(21)
-    assert h.v.mode == "LAND"
+    assert h.v.mode == "AUTO" and h.v.msg_gps_raw_int().fix_type == M.GPS_FIX_TYPE_NO_FIX  # fix lost at once
+    assert h.v.msg_heartbeat().system_status == M.MAV_STATE_ACTIVE
+    h.run(7)
+    assert h.v.mode == "LAND" and "EKF variance" in h.texts()  # the EKF failsafe some seconds later
     assert h.v.msg_heartbeat().system_status == M.MAV_STATE_CRITICAL
     assert h.v.msg_gps_raw_int().fix_type == M.GPS_FIX_TYPE_NO_FIX
     ss = h.v.msg_sys_status()

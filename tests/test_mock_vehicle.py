@@ -400,7 +400,12 @@ def test_gps_lost_lands_and_blocks_position_modes() -> None:
     h.command(M.MAV_CMD_MISSION_START)
     h.run(12)
     h.v.inject_fault(Fault(FaultKind.GPS_LOST))
-    assert h.v.mode == "LAND" and "EKF Failsafe: changed to LAND Mode" in h.texts()
+    assert h.v.mode == "AUTO"  # the EKF dead-reckons for ekf_failsafe_s (7 s, as measured) ...
+    h.run(6.5)
+    assert h.v.mode == "AUTO" and h.v.msg_ekf_status_report().flags == 831
+    h.run(1.0)
+    assert h.v.mode == "LAND" and "EKF Failsafe: changed to LAND Mode" in h.texts()  # ... then fails safe
+    assert h.v.msg_ekf_status_report().flags == 167
     raw = h.v.msg_gps_raw_int()
     assert raw.fix_type == M.GPS_FIX_TYPE_NO_FIX and raw.satellites_visible == 3  # as real SITL reports it
     h.run_until(lambda: h.v.landed, 60)
@@ -410,10 +415,10 @@ def test_gps_lost_lands_and_blocks_position_modes() -> None:
 
 
 def test_gps_lost_hold_option() -> None:
-    h = Harness(flight=FlightParams(gps_lost_action="hold"))
+    h = Harness(flight=FlightParams(gps_lost_action="hold", ekf_failsafe_s=0.0))
     airborne(h, 10)
     h.v.inject_fault(Fault(FaultKind.GPS_LOST))
-    assert h.v.mode == "ALT_HOLD" and h.v.airborne
+    assert h.v.mode == "ALT_HOLD" and h.v.airborne  # ekf_failsafe_s 0: at once
 
 
 def test_redundant_gyro_flies_on_but_cannot_rearm() -> None:
