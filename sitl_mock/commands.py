@@ -6,6 +6,7 @@ table. Replies go to the link (and address) the request came in on.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable
 from typing import Any
 
@@ -136,6 +137,8 @@ class Commands:
             params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
         else:
             params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        # NaN / infinity mean "unused" (MAVSDK sends NaN for every unused param): 0 for the commands here
+        params = tuple(float(x) if math.isfinite(x) else 0.0 for x in params)
         key = (msg.get_srcSystem(), msg.get_srcComponent(), msg.command, params, is_int)
         now = self.v.wall()
         last = self._last_cmd

@@ -308,3 +308,10 @@ def test_fleet_default_is_heartbeat_only_until_asked_and_after_reboot() -> None:
             assert fleet.reboot(1, full_pack=True) and fleet.vehicle(1).boots == 3
     finally:
         gcs.close()
+
+
+def test_nan_params_mean_unused() -> None:
+    h = Harness()
+    h.set_mode(CopterMode.GUIDED)
+    nan = float("nan")
+    assert h.command(ARM, 1, nan, nan, nan, nan, nan, nan) == ACC  # as MAVSDK sends an arm
