@@ -21,7 +21,8 @@ examples:
   sitl-mock --streams always --ready-s 0 --out udpout:127.0.0.1:14550    (the old mock: telemetry from boot)
 
 link URLs: udpout:HOST:PORT (send to), udpin:HOST:PORT / tcpin:HOST:PORT (listen; port + index per vehicle),
-tcp:HOST:PORT (connect). Built-in scenarios: builtin:paper, builtin:case1, builtin:case2, builtin:case3.
+tcp:HOST:PORT (connect). Built-in scenarios: builtin:paper, builtin:case1, builtin:case2, builtin:case3,
+builtin:real (the paper's layout, vehicles as real ArduCopter SITL out of the box).
 signing key file: exactly 32 bytes = the raw key, else a passphrase (SHA-256, as MAVProxy's signing setup).
 like real ArduCopter, a vehicle sends only HEARTBEAT until a GCS asks for streams (SET_MESSAGE_INTERVAL or
 REQUEST_DATA_STREAM), refuses to arm for --ready-s simulated seconds after boot, and never recharges unless

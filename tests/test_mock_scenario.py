@@ -156,3 +156,10 @@ def test_autopilot_option_errors(tmp_path: Path, text: str, message: str) -> Non
     p.write_text(text)
     with pytest.raises(ScenarioError, match=message):
         load_scenario(p)
+
+
+def test_real_builtin_is_real_ardupilot_out_of_the_box() -> None:
+    sc = load_scenario("builtin:real")
+    ap = sc.autopilot
+    assert (ap.camera, ap.ready_s, ap.batt_fs_low_act, ap.batt_fs_crt_act, ap.stream_mode) == (0, 45.0, 0, 0, "request")
+    assert sc.maintenance.charge == "none" and sc.layout["regions"] == 8  # the paper's layout
