@@ -2,6 +2,8 @@
 
 The Link parses every frame itself (one pymavlink parser per datagram or per stream peer), so each frame is
 attributed to the address it came from, and it writes each vehicle's traffic to that vehicle's pinned address only.
+It may hold several transports at once (one per vehicle or radio, as MAVProxy's repeated `--master`): an address is
+then a `Via` (which transport, which peer), and each vehicle's traffic goes out on the transport it was heard on.
 See docs/link.md for the behaviour and the hooks the reliability/security layer uses; with `signing=` the Link signs
 every outgoing frame and verifies incoming ones itself (gcs_assign.mavlink.signing, docs/security.md).
 """
@@ -10,12 +12,13 @@ from __future__ import annotations
 
 import collections
 import errno
+import math
 import os
 import socket
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 os.environ["MAVLINK20"] = "1"
 
@@ -34,8 +37,18 @@ from gcs_assign.mavlink.signing import (
 )
 from gcs_assign.telemetry import slot_constructor
 
-Addr = tuple[str, int] | str
-"""A peer address: (host, port) for UDP and TCP-server peers, a URL-like string for single-peer streams."""
+
+class Via(NamedTuple):
+    """A peer address on one of several transports: the transport's index and URL, and the address on it."""
+
+    index: int
+    addr: Any
+    link: str
+
+
+Addr = tuple[str, int] | str | Via
+"""A peer address: (host, port) for UDP and TCP-server peers, a URL-like string for single-peer streams; a Via
+when the Link holds several transports."""
 
 DEFAULT_SYSID = 254
 DEFAULT_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191: beside QGC (255/190), not instead of it
@@ -48,6 +61,22 @@ SIGNED_REPIN_HOLD_S = 2.0  # a verified newcomer re-pins only if the pinned addr
 SYNC_PEER_S = 10.0  # how long heartbeats go to an address whose signed frames were too far behind our clock
 MAX_SYNC_PEERS = 16
 _MAX_SEEN = 4096  # bound on the (sysid, address) pairs remembered for once-only events
+LINK_LOSS_S = 3.5  # the mission's default [link] heartbeat_timeout_s: a pinned address silent this long is lost
+SILENCE_WARNING_S = 10.0  # warn when a transport has delivered no frame this long after the link opened
+TCP_BACKOFF_S = (1.0, 16.0)  # first and largest wait between TCP connect attempts (doubling)
+WARNING_KINDS = frozenset(
+    {
+        "address_conflict",
+        "connect_failed",
+        "transport_down",
+        "transport_error",
+        "frame_error",
+        "signing_rejected",
+        "signing_timestamp",
+        "no_vehicle_heard",
+    }
+)
+"""Link event kinds that an operator should see as warnings (LinkEvent.level == "warning")."""
 
 REJECT_KEYS = (
     "unsigned",
@@ -98,7 +127,8 @@ class FrameInfo:
 
 @dataclass(frozen=True, slots=True)
 class LinkEvent:
-    """An alarm or state change on the link (address conflict, re-pin, peer closed, transport up/down)."""
+    """An alarm or state change on the link (address conflict, re-pin, peer closed, transport up/down, connect
+    refused); `level` is "warning" for the kinds in WARNING_KINDS, "info" otherwise."""
 
     time: float
     kind: str
@@ -106,6 +136,7 @@ class LinkEvent:
     addr: Addr | None
     pinned_addr: Addr | None
     detail: str
+    level: str = "info"
 
 
 # the same frozen dataclasses, built by setting their slots directly (see telemetry.slot_constructor)
@@ -147,6 +178,8 @@ def format_addr(addr: Addr | None) -> str:
     """Addresses as text for logs and JSON."""
     if addr is None:
         return "-"
+    if isinstance(addr, Via):
+        return f"{format_addr(addr.addr)} via {addr.link}"
     if isinstance(addr, tuple):
         return f"{addr[0]}:{addr[1]}"
     return str(addr)
@@ -287,30 +320,67 @@ class StreamTransport:
 
 
 class TcpClientTransport:
-    """TCP client with non-blocking reconnect (pymavlink's mavtcp blocks and prints on EOF)."""
+    """TCP client that connects with backoff and reconnects after a loss, never blocking the station's loop.
+
+    A refused or failed connect is reported at once (a "connect_failed" event naming the reason, e.g. "connection
+    refused"), then retried after 1, 2, 4 ... up to 16 s, as MAVProxy keeps retrying its TCP master."""
 
     stream = True
 
-    def __init__(self, host: str, port: int, connect_timeout_s: float = 2.0, retry_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        connect_timeout_s: float = 2.0,
+        retry_s: float = TCP_BACKOFF_S[0],
+        max_retry_s: float = TCP_BACKOFF_S[1],
+    ) -> None:
         self.host, self.port = host, port
         self.addr = f"tcp:{host}:{port}"
-        self.retry_s = retry_s
+        self.retry_s, self.max_retry_s = retry_s, max_retry_s
         self.sock: socket.socket | None = None
         self.connected = False
+        self.failures = 0  # connect attempts that failed since the last success
+        self.attempts = 0
         self._connecting = False
         self._lost = False
-        self._next_try = 0.0
+        self._next_try: float | None = None  # set from the first maintain() clock
+        self._events: list[tuple[str, Addr | None, str]] = []
+        self.attempts += 1
         try:
             sock = socket.create_connection((host, port), timeout=connect_timeout_s)
-        except OSError:
+        except OSError as exc:
             sock = None
+            self._failed(exc.errno, str(exc))
         if sock is not None:
-            self._adopt(sock)
+            self._adopt(sock, report=False)
 
-    def _adopt(self, sock: socket.socket) -> None:
+    @property
+    def backoff_s(self) -> float:
+        """The wait before the next attempt after the current run of failures."""
+        return min(self.max_retry_s, self.retry_s * 2 ** max(0, self.failures - 1))
+
+    def _failed(self, err: int | None, text: str) -> None:
+        self.failures += 1
+        self._next_try = None
+        reason = os.strerror(err).lower() if err else (text or "connect failed")
+        if self.failures == 1:  # a run of failures is reported once, with its first reason
+            self._events.append(
+                (
+                    "connect_failed",
+                    self.addr,
+                    f"{self.addr}: {reason}; retrying every {self.retry_s:g}..{self.max_retry_s:g} s (backoff)",
+                )
+            )
+
+    def _adopt(self, sock: socket.socket, report: bool = True) -> None:
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if report:
+            after = f" after {self.failures} failed attempts" if self.failures else ""
+            self._events.append(("transport_up", self.addr, f"connected{after}"))
         self.sock, self.connected, self._connecting = sock, True, False
+        self.failures = 0
 
     def _drop(self) -> None:
         if self.sock is not None:
@@ -352,8 +422,8 @@ class TcpClientTransport:
         return [self.addr]
 
     def maintain(self, now: float) -> list[tuple[str, Addr | None, str]]:
-        """Start or complete a non-blocking reconnect."""
-        events: list[tuple[str, Addr | None, str]] = []
+        """Report connect failures and losses, and start or complete a non-blocking (re)connect with backoff."""
+        events, self._events = self._events, []
         if self._lost:
             self._lost = False
             events.append(("transport_down", self.addr, "tcp connection lost; reconnecting"))
@@ -367,12 +437,19 @@ class TcpClientTransport:
                 except OSError:
                     return events  # still in progress
                 self._adopt(self.sock)
-                events.append(("transport_up", self.addr, "reconnected"))
+                events += self._events
+                self._events = []
             elif err not in (errno.EINPROGRESS, errno.EALREADY):
                 self._drop()
+                self._failed(err, "")
+                events += self._events
+                self._events = []
             return events
-        if now >= self._next_try:
-            self._next_try = now + self.retry_s
+        if self._next_try is None:  # after a loss try at once; after failures wait the backoff
+            self._next_try = now + (self.backoff_s if self.failures else 0.0)
+        if now >= self._next_try or now < self._next_try - self.max_retry_s:  # a clock that went back: try now
+            self._next_try = None
+            self.attempts += 1
             sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             sock.setblocking(False)
             rc = sock.connect_ex((self.host, self.port))
@@ -380,11 +457,16 @@ class TcpClientTransport:
                 self.sock, self._connecting = sock, True
             else:
                 sock.close()
+                self._failed(rc, "")
+                events += self._events
+                self._events = []
         return events
 
     def close(self) -> None:
         """Close the socket."""
+        self._lost = False
         self._drop()
+        self._lost = False
 
 
 class TcpServerTransport:
@@ -471,33 +553,63 @@ class TcpServerTransport:
         self.listener.close()
 
 
-def _host_port(spec: str, url: str) -> tuple[str, int]:
+_LISTEN = ("udpin:", "udp:", "tcpin:")  # schemes that bind a local port (0: any free port)
+_SCHEMES = ("udpin:", "udpout:", "udpbcast:", "udp:", "tcpin:", "tcp:")
+
+
+def _host_port(spec: str, url: str, *, listen: bool = False) -> tuple[str, int]:
     host, sep, port = spec.rpartition(":")
     if not sep or not port.isdigit():
         raise LinkError(f"bad connection URL {url!r}: expected host:port")
-    return host or "0.0.0.0", int(port)
+    num = int(port)
+    lo = 0 if listen else 1
+    if not lo <= num <= 65535:
+        raise LinkError(f"bad connection URL {url!r}: port must be {lo}-65535, got {num}")
+    return host or "0.0.0.0", num
+
+
+def check_url(url: str) -> str:
+    """Validate a connection URL without opening anything (scheme, host:port, port range, serial baud); returns it
+    stripped, or raises a one-line LinkError. Bare host:port means udpin, as in pymavlink."""
+    url = url.strip() if isinstance(url, str) else url
+    if not isinstance(url, str) or not url:
+        raise LinkError(f"bad connection URL {url!r}: empty")
+    for scheme in _SCHEMES:
+        if url.startswith(scheme):
+            _host_port(url[len(scheme) :], url, listen=scheme in _LISTEN)
+            return url
+    if url.startswith("/") or url.upper().startswith("COM"):
+        _device, _, baud = url.partition(",")
+        if baud and not baud.isdigit():
+            raise LinkError(f"bad serial baud in {url!r}")
+        return url
+    if url.count(":") == 1:  # pymavlink treats bare host:port as UDP input
+        _host_port(url, url, listen=True)
+        return url
+    raise LinkError(f"unsupported connection URL {url!r} (udpin:, udpout:, tcp:, tcpin:, /dev/ttyX[,baud])")
 
 
 def open_transport(url: str, sysid: int = DEFAULT_SYSID, compid: int = DEFAULT_COMPID) -> Transport:
     """Open a transport from a pymavlink-style URL: udpin:/udp:/udpout:/udpbcast:host:port, tcp:, tcpin:, serial."""
-    url = url.strip()
+    url = check_url(url)
     try:
         if url.startswith(("udpin:", "udpout:", "udpbcast:", "udp:")):
-            _host_port(url.split(":", 1)[1], url)
             conn = mavutil.mavlink_connection(
                 url, source_system=sysid, source_component=compid, dialect="ardupilotmega"
             )
             return UdpTransport(conn)
         if url.startswith("tcp:"):
             host, port = _host_port(url[4:], url)
+            try:
+                host = socket.gethostbyname(host)
+            except OSError as exc:
+                raise LinkError(f"cannot open {url!r}: cannot resolve {host}: {exc}") from exc
             return TcpClientTransport(host, port)
         if url.startswith("tcpin:"):
-            host, port = _host_port(url[6:], url)
+            host, port = _host_port(url[6:], url, listen=True)
             return TcpServerTransport(host, port)
         if url.startswith("/") or url.upper().startswith("COM"):
             device, _, baud = url.partition(",")
-            if baud and not baud.isdigit():
-                raise LinkError(f"bad serial baud in {url!r}")
             conn = mavutil.mavlink_connection(
                 device,
                 baud=int(baud or 57600),
@@ -506,15 +618,13 @@ def open_transport(url: str, sysid: int = DEFAULT_SYSID, compid: int = DEFAULT_C
                 dialect="ardupilotmega",
             )
             return StreamTransport(conn, f"serial:{device}")
-        if ":" in url:  # pymavlink treats bare host:port as UDP input
-            return open_transport("udpin:" + url, sysid, compid)
+        return open_transport("udpin:" + url, sysid, compid)
     except LinkError:
         raise
     except ImportError as exc:
         raise LinkError(f"cannot open {url!r}: {exc} (serial links need pyserial)") from exc
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, OverflowError) as exc:
         raise LinkError(f"cannot open {url!r}: {exc}") from exc
-    raise LinkError(f"unsupported connection URL {url!r} (udpin:, udpout:, tcp:, tcpin:, /dev/ttyX[,baud])")
 
 
 # --------------------------------------------------------------------------------------------- the link
@@ -536,19 +646,25 @@ def _reset_parser(p: Any) -> int:
 
 
 class Link:
-    """The station's MAVLink endpoint: poll() frames in, send(sysid, msg) to that vehicle's pinned address only."""
+    """The station's MAVLink endpoint: poll() frames in, send(sysid, msg) to that vehicle's pinned address only.
+
+    `urls` is one URL or a list (one transport per vehicle or radio); every URL is checked before any is opened,
+    and a bad one is a one-line LinkError. A pinned address silent for `repin_after_s` (the link-loss timeout)
+    gives way to a new address for that sysid; a second live address is rejected as "address_conflict"."""
 
     def __init__(
         self,
-        url: str | None = None,
+        urls: str | list[str] | None = None,
         *,
         sysid: int = DEFAULT_SYSID,
         compid: int = DEFAULT_COMPID,
         transport: Transport | None = None,
+        transports: list[Transport] | None = None,
         accept: AcceptHook | None = None,
         parser_setup: Callable[[Any], None] | None = None,
         heartbeat_interval_s: float = HEARTBEAT_INTERVAL_S,
-        repin_after_s: float | None = None,
+        repin_after_s: float | None = LINK_LOSS_S,
+        silence_warning_s: float | None = SILENCE_WARNING_S,
         max_events: int = 1000,
         clock: Callable[[], float] = time.time,
         signing: SigningConfig | None = None,
@@ -557,12 +673,30 @@ class Link:
     ) -> None:
         if not (1 <= sysid <= 255 and 0 <= compid <= 255):
             raise LinkError(f"bad own identity sysid={sysid} compid={compid}")
-        if transport is None:
-            if url is None:
-                raise LinkError("Link needs a URL or a transport")
-            transport = open_transport(url, sysid, compid)
-        self.url = url
-        self.transport = transport
+        if repin_after_s is not None and not (math.isfinite(repin_after_s) and repin_after_s >= 0):
+            raise LinkError(f"repin_after_s must be >= 0 s, got {repin_after_s}")
+        url_list = [urls] if isinstance(urls, str) else list(urls or [])
+        given = ([transport] if transport is not None else []) + list(transports or [])
+        if not url_list and not given:
+            raise LinkError("Link needs a URL or a transport")
+        url_list = [check_url(u) for u in url_list]  # every URL checked before anything is opened
+        dup = [u for i, u in enumerate(url_list) if u in url_list[:i]]
+        if dup:
+            raise LinkError(f"connection URL {dup[0]!r} given twice")
+        opened: list[Transport] = []
+        try:
+            for u in url_list:
+                opened.append(open_transport(u, sysid, compid))
+        except LinkError:
+            for t in opened:
+                t.close()
+            raise
+        self.urls: list[str] = url_list
+        self.url: str | None = url_list[0] if url_list else None
+        self.transports: list[Transport] = opened + given
+        self.labels: list[str] = url_list + [f"transport{len(url_list) + i}" for i in range(len(given))]
+        self.transport = self.transports[0]
+        self._multi = len(self.transports) > 1
         self.sysid, self.compid = sysid, compid
         self.mav = mavlink.MAVLink(None, sysid, compid)  # outgoing encoder: seq; frames are signed by _signer
         self.signing = signing
@@ -572,6 +706,7 @@ class Link:
         self.parser_setup = parser_setup
         self.heartbeat_interval_s = heartbeat_interval_s
         self.repin_after_s = repin_after_s
+        self.silence_warning_s = silence_warning_s
         self.clock = clock
         self.max_poll_s = max_poll_s
         self.counters: dict[str, Any] = {
@@ -585,21 +720,38 @@ class Link:
             "bytes_out": 0,
             "heartbeats_sent": 0,
             "poll_budget_hits": 0,
+            "repinned_after_silence": 0,
         }
         self.events: collections.deque[LinkEvent] = collections.deque(maxlen=max_events)
         self._unread_events: collections.deque[LinkEvent] = collections.deque(maxlen=max_events)
         self._pinned: dict[int, Addr] = {}
-        self._last_seen: dict[int, float] = {}
+        self._own_address: set[tuple[int, int]] = set()  # (sysid, compid) allowed an address of its own
+        self._comp_pinned: dict[tuple[int, int], Addr] = {}
+        self._last_seen: dict[int | tuple[int, int], float] = {}
         self._conflicts_seen: set[tuple[int, Addr]] = set()
         self._conflicts: dict[int, dict[str, Any]] = {}
         self._repins_signed: dict[int, int] = {}
-        self._verified_at: dict[int, float] = {}  # sysid -> last verified frame from its pinned address
+        self._verified_at: dict[int | tuple[int, int], float] = {}  # key -> last verified frame from its pin
         self._signing_seen: set[tuple[str, int, Addr]] = set()
         self._sync_peers: collections.OrderedDict[Addr, float] = collections.OrderedDict()
         self._pending: collections.deque[Received] = collections.deque()
         self._datagram_parser = self._make_parser()
         self._stream_parsers: collections.OrderedDict[Addr, Any] = collections.OrderedDict()
         self._last_heartbeat: float | None = None
+        self._heard = [False] * len(self.transports)  # a transport delivered an accepted frame
+        self._opened_at: float | None = None  # first tick's clock: the silence warning counts from there
+        self._silence_warned = [False] * len(self.transports)
+
+    def _wrap(self, index: int, addr: Addr | None) -> Addr | None:
+        """The Link-wide address of a transport's peer (a Via when there are several transports)."""
+        if addr is None or not self._multi:
+            return addr
+        return Via(index, addr, self.labels[index])
+
+    def _route(self, addr: Addr) -> tuple[Transport, Addr]:
+        if isinstance(addr, Via):
+            return self.transports[addr.index], addr.addr
+        return self.transport, addr
 
     # ---------------------------------------------------------------- parsing
 
@@ -610,8 +762,6 @@ class Link:
         return p
 
     def _parser_for(self, addr: Addr) -> Any:
-        if not self.transport.stream:
-            return self._datagram_parser
         p = self._stream_parsers.get(addr)
         if p is None:
             p = self._make_parser()
@@ -627,7 +777,8 @@ class Link:
         rej[key] = rej.get(key, 0) + 1
 
     def _event(self, kind: str, sysid: int | None, addr: Addr | None, pinned: Addr | None, detail: str) -> None:
-        ev = LinkEvent(self.clock(), kind, sysid, addr, pinned, detail)
+        level = "warning" if kind in WARNING_KINDS else "info"
+        ev = LinkEvent(self.clock(), kind, sysid, addr, pinned, detail, level)
         self.events.append(ev)
         self._unread_events.append(ev)
 
@@ -640,9 +791,8 @@ class Link:
             return
         self._reject("malformed")
 
-    def _feed(self, data: bytes, addr: Addr, now: float) -> None:
+    def _feed(self, data: bytes, addr: Addr, now: float, stream: bool = False) -> None:
         self.counters["bytes_in"] += len(data)
-        stream = self.transport.stream
         parser = self._parser_for(addr) if stream else self._datagram_parser
         chunk = data
         while True:
@@ -792,42 +942,73 @@ class Link:
                 self._reject(verdict if isinstance(verdict, str) and verdict else "filtered")
                 return
             pinned = self._pinned.get(sysid)  # the hook may have re-pinned
+        comp = (sysid, compid)
+        if comp in self._own_address and pinned != addr:
+            # a declared component on its own address (a camera on a companion computer); its frames routed
+            # through the autopilot's pinned address are accepted as any other component's
+            if not self._admit(comp, self._comp_pinned, sysid, addr, now, verified, f"sysid {sysid} compid {compid}"):
+                return
+        elif not self._admit(sysid, self._pinned, sysid, addr, now, verified, f"sysid {sysid}"):
+            return
+        self._heard[addr.index if isinstance(addr, Via) else 0] = True
+        self.counters["received"] += 1
+        self._pending.append(_new_received(sysid, compid, m, addr, now, verified))
+
+    def _admit(
+        self,
+        key: int | tuple[int, int],
+        pins: dict[Any, Addr],
+        sysid: int,
+        addr: Addr,
+        now: float,
+        verified: bool,
+        who: str,
+    ) -> bool:
+        """Pin on first sight; accept the pinned address; take over a silent or (signed) proven-dead pin; otherwise
+        reject the frame as an address conflict. Returns whether the frame is delivered."""
+        pinned = pins.get(key)
         if pinned is None:
-            self._pinned[sysid] = addr
-            self._event("pinned", sysid, addr, None, f"sysid {sysid} pinned to {format_addr(addr)}")
+            pins[key] = addr
+            self._event("pinned", sysid, addr, None, f"{who} pinned to {format_addr(addr)}")
         elif pinned != addr:
-            last = self._last_seen.get(sysid, 0.0)
+            silent = now - self._last_seen.get(key, 0.0)
             if verified:
-                proven = self._verified_at.get(sysid)
+                proven = self._verified_at.get(key)
                 if proven is None or now - proven >= SIGNED_REPIN_HOLD_S:
-                    self._pinned[sysid] = addr
+                    pins[key] = addr
                     self._repins_signed[sysid] = self._repins_signed.get(sysid, 0) + 1
                     self._event(
                         "repinned",
                         sysid,
                         addr,
                         pinned,
-                        f"sysid {sysid} repinned (signed) to {format_addr(addr)} from {format_addr(pinned)}",
+                        f"{who} repinned (signed) to {format_addr(addr)} from {format_addr(pinned)}",
                     )
                 # else: a second proven path while the pinned one is live: deliver, keep the pin (no flapping)
-            elif self.repin_after_s is not None and now - last >= self.repin_after_s:
-                self._pinned[sysid] = addr
+            elif (
+                self.repin_after_s is not None
+                and silent >= self.repin_after_s
+                and not (self.signing is not None and key in self._verified_at)  # a signed pin wants a signed heir
+            ):
+                pins[key] = addr
+                self.counters["repinned_after_silence"] += 1
+                self._sync_peers.pop(pinned, None)
                 self._event(
                     "repinned",
                     sysid,
                     addr,
                     pinned,
-                    f"sysid {sysid} moved to {format_addr(addr)} after {now - last:.1f} s silence",
+                    f"{who} moved to {format_addr(addr)} after {silent:.1f} s silence from {format_addr(pinned)}"
+                    " (no longer commanded)",
                 )
             else:
                 self._conflict(sysid, addr, pinned)
-                return
-        if self._pinned.get(sysid) == addr:
-            self._last_seen[sysid] = now
+                return False
+        if pins.get(key) == addr:
+            self._last_seen[key] = now
             if verified:
-                self._verified_at[sysid] = now
-        self.counters["received"] += 1
-        self._pending.append(_new_received(sysid, compid, m, addr, now, verified))
+                self._verified_at[key] = now
+        return True
 
     def poll(self, max_msgs: int = 1000) -> list[Received]:
         """Read whatever is pending (never blocks) and return up to max_msgs accepted frames.
@@ -836,18 +1017,24 @@ class Link:
         stays in the transport and parsed frames stay queued, so nothing is lost by stopping."""
         now = self.clock()
         deadline = None if self.max_poll_s is None else time.perf_counter() + self.max_poll_s
-        while len(self._pending) < max_msgs:
+        live = list(range(len(self.transports)))  # round robin: a flood on one radio cannot starve another
+        while live and len(self._pending) < max_msgs:
             if deadline is not None and time.perf_counter() > deadline:
                 self.counters["poll_budget_hits"] += 1
                 break
-            try:
-                chunk = self.transport.recv()
-            except OSError as exc:
-                self._event("transport_error", None, None, None, str(exc))
-                break
-            if chunk is None:
-                break
-            self._feed(chunk[0], chunk[1], now)
+            for i in list(live):
+                tr = self.transports[i]
+                try:
+                    chunk = tr.recv()
+                except OSError as exc:
+                    self._event("transport_error", None, None, None, f"{self.labels[i]}: {exc}")
+                    chunk = None
+                if chunk is None:
+                    live.remove(i)
+                    continue
+                self._feed(chunk[0], self._wrap(i, chunk[1]), now, tr.stream)  # type: ignore[arg-type]
+                if len(self._pending) >= max_msgs:
+                    break
         pending = self._pending
         if len(pending) <= max_msgs:
             out = list(pending)
@@ -867,7 +1054,8 @@ class Link:
         return buf
 
     def _write(self, data: bytes, addr: Addr) -> bool:
-        ok = self.transport.send(data, addr)
+        tr, peer = self._route(addr)
+        ok = tr.send(data, peer)
         if ok:
             self.counters["sent"] += 1
             self.counters["bytes_out"] += len(data)
@@ -875,9 +1063,12 @@ class Link:
             self.counters["send_failed"] += 1
         return ok
 
-    def send(self, sysid: int, msg: Any) -> bool:
-        """Send msg to the pinned address of sysid only; False if the sysid is unknown or the write failed."""
-        addr = self._pinned.get(sysid)
+    def send(self, sysid: int, msg: Any, compid: int | None = None) -> bool:
+        """Send msg to the pinned address of sysid only (of its component `compid` when that one was allowed an
+        address of its own and has been heard there); False if the sysid is unknown or the write failed."""
+        addr = self._comp_pinned.get((sysid, compid)) if compid is not None else None
+        if addr is None:
+            addr = self._pinned.get(sysid)
         if addr is None:
             self.counters["unroutable"] += 1
             return False
@@ -894,7 +1085,8 @@ class Link:
     def destinations(self) -> list[Addr]:
         """Distinct addresses that get broadcast traffic: every pinned address plus the transport default."""
         out: list[Addr] = []
-        for a in [*self._pinned.values(), *self.transport.default_destinations(), *self._live_sync_peers()]:
+        defaults = [self._wrap(i, a) for i, t in enumerate(self.transports) for a in t.default_destinations()]
+        for a in [*self._pinned.values(), *self._comp_pinned.values(), *defaults, *self._live_sync_peers()]:
             if a not in out:
                 out.append(a)
         return out
@@ -930,13 +1122,14 @@ class Link:
 
     def tick(self, now: float) -> None:
         """Periodic work: transport housekeeping and the 1 Hz heartbeat (now in any monotonic seconds)."""
-        for kind, addr, detail in self.transport.maintain(now):
-            self._event(kind, None, addr, None, detail)
-            if kind == "peer_closed" and addr is not None:
-                for sid in [s for s, a in self._pinned.items() if a == addr]:
-                    del self._pinned[sid]
-                    self._event("unpinned", sid, None, addr, f"sysid {sid} unpinned: its connection closed")
-                self._stream_parsers.pop(addr, None)
+        for i, tr in enumerate(self.transports):
+            for kind, raw_addr, detail in tr.maintain(now):
+                addr = self._wrap(i, raw_addr)
+                self._event(kind, None, addr, None, detail)
+                if kind == "peer_closed" and addr is not None:
+                    self._unpin_addr(addr, "its connection closed")
+                    self._stream_parsers.pop(addr, None)
+        self._check_silence(now)
         last = self._last_heartbeat
         if last is None or now - last >= self.heartbeat_interval_s or now < last:
             self.send_heartbeat()
@@ -945,7 +1138,48 @@ class Link:
             else:
                 self._last_heartbeat = last + self.heartbeat_interval_s
 
+    def _check_silence(self, now: float) -> None:
+        """Warn once per transport that has delivered no frame within silence_warning_s of the first tick."""
+        if self.silence_warning_s is None:
+            return
+        if self._opened_at is None or now < self._opened_at:
+            self._opened_at = now
+            return
+        if now - self._opened_at < self.silence_warning_s:
+            return
+        for i, heard in enumerate(self._heard):
+            if not heard and not self._silence_warned[i]:
+                self._silence_warned[i] = True
+                self._event(
+                    "no_vehicle_heard",
+                    None,
+                    self._wrap(i, self.labels[i]),
+                    None,
+                    f"no vehicle heard on {self.labels[i]} within {self.silence_warning_s:g} s",
+                )
+
+    def _unpin_addr(self, addr: Addr, why: str) -> None:
+        for sid in [s for s, a in self._pinned.items() if a == addr]:
+            del self._pinned[sid]
+            self._event("unpinned", sid, None, addr, f"sysid {sid} unpinned: {why}")
+        for key in [k for k, a in self._comp_pinned.items() if a == addr]:
+            del self._comp_pinned[key]
+            self._event("unpinned", key[0], None, addr, f"sysid {key[0]} compid {key[1]} unpinned: {why}")
+
     # ---------------------------------------------------------------- peers and events
+
+    def allow_component_address(self, sysid: int, compid: int) -> None:
+        """Let component (sysid, compid) (e.g. a camera, compid 100, on a companion computer) speak from an address
+        of its own: pinned separately, with the same conflict and take-over rules; not an impostor of sysid."""
+        if not (1 <= sysid <= 255 and 1 <= compid <= 255):
+            raise ValueError(f"bad component sysid={sysid} compid={compid}")
+        if compid == mavlink.MAV_COMP_ID_AUTOPILOT1:
+            raise ValueError("the autopilot (compid 1) is the sysid's own address, not a separate component")
+        self._own_address.add((sysid, compid))
+
+    def component_address_of(self, sysid: int, compid: int) -> Addr | None:
+        """The own pinned address of an allowed component, if it has been heard there."""
+        return self._comp_pinned.get((sysid, compid))
 
     def address_of(self, sysid: int) -> Addr | None:
         """The pinned address of sysid, if any."""
@@ -970,6 +1204,10 @@ class Link:
         self._verified_at.pop(sysid, None)
         if old is not None:
             self._event("unpinned", sysid, None, old, "forgotten")
+        for key in [k for k in self._comp_pinned if k[0] == sysid]:
+            self._event("unpinned", sysid, None, self._comp_pinned.pop(key), f"compid {key[1]} forgotten")
+            self._last_seen.pop(key, None)
+            self._verified_at.pop(key, None)
 
     def pop_events(self) -> list[LinkEvent]:
         """Events since the last call (pinned, address_conflict, repinned, unpinned, transport_*)."""
@@ -1002,14 +1240,16 @@ class Link:
         }
         return {
             "pinned": {str(s): format_addr(a) for s, a in sorted(self._pinned.items())},
+            "components": {f"{s}/{c}": format_addr(a) for (s, c), a in sorted(self._comp_pinned.items())},
             "conflicts": conflicts,
             "repinned_signed": {str(s): n for s, n in sorted(self._repins_signed.items())},
             "alarm": bool(conflicts),
         }
 
     def close(self) -> None:
-        """Close the transport."""
-        self.transport.close()
+        """Close every transport."""
+        for tr in self.transports:
+            tr.close()
 
     def __enter__(self) -> Link:
         return self
