@@ -115,7 +115,7 @@ def test_second_address_for_a_sysid_is_not_adopted_and_raises_an_alarm():
     assert len(link.poll()) == 1  # the pinned vehicle still gets through
 
 
-def test_repin_after_silence_is_opt_in():
+def test_repin_after_silence_waits_for_the_given_timeout():
     clock = Clock()
     link, tr = mem_link(repin_after_s=10.0, clock=clock)
     tr.inject(frame(1), A)

@@ -680,7 +680,7 @@ class Link:
         if not url_list and not given:
             raise LinkError("Link needs a URL or a transport")
         url_list = [check_url(u) for u in url_list]  # every URL checked before anything is opened
-        dup = [u for i, u in enumerate(url_list) if u in url_list[:i]]
+        dup = [u for i, u in enumerate(url_list) if u in url_list[:i] and not u.endswith(":0")]  # :0 = any port
         if dup:
             raise LinkError(f"connection URL {dup[0]!r} given twice")
         opened: list[Transport] = []
