@@ -385,7 +385,9 @@ def test_upload_silent_vehicle_fails_after_five_retries():
     assert up.state == "failed"
     assert up.result == "TIMEOUT"
     assert up.retries == 5
-    assert r["types"] == ["MISSION_COUNT"] * 6
+    # the abandoned upload ends with MISSION_ACK(OPERATION_CANCELLED): the vehicle leaves its receive state at once
+    assert r["types"] == ["MISSION_COUNT"] * 6 + ["MISSION_ACK"]
+    assert r["sent"][-1].type == mavlink.MAV_MISSION_OPERATION_CANCELLED
     assert "MISSION_REQUEST" in up.error and "5 retries" in up.error
     assert up.finished_at == pytest.approx(6 * 1.5, abs=0.06)
 

@@ -281,18 +281,24 @@ class _Transfer:
         if self.state != "running" or self._deadline is None or now < self._deadline:
             return []
         if self._consecutive >= self.max_retries:
-            return self._fail(now, "TIMEOUT", f"no {self._waiting_for} after {self._consecutive} retries")
+            self._fail(now, "TIMEOUT", f"no {self._waiting_for} after {self._consecutive} retries")
+            return self._abandon_msgs()
         self._consecutive += 1
         self.retries += 1
         self._deadline = now + self._timeout
         return self._resend(now)
+
+    def _abandon_msgs(self) -> list[Any]:
+        """What tells the vehicle we gave up mid-transaction: MISSION_ACK(OPERATION_CANCELLED), so that it leaves
+        its transfer state at once instead of waiting for its own timeout (none for a clear: no transaction)."""
+        return [self._ack(mavlink.MAV_MISSION_OPERATION_CANCELLED)]
 
     def cancel(self, now: float, reason: str = "cancelled by station") -> list[Any]:
         """Abort: tell the vehicle (MISSION_ACK OPERATION_CANCELLED) and fail with result CANCELLED."""
         if self.state != "running":
             return []
         self._finish(now, "failed", "CANCELLED", f"CANCELLED: {reason}")
-        return [self._ack(mavlink.MAV_MISSION_OPERATION_CANCELLED)]
+        return self._abandon_msgs()
 
     def _begin(self, now: float) -> None:
         if self.state != "idle":
@@ -390,7 +396,7 @@ class MissionUpload(_Transfer):
             # item with MAV_MISSION_ERROR once it is idle, so resending the last item cannot tell us anything)
             if self.restarts >= self.max_retries:
                 self._fail(now, "TIMEOUT", f"no final MISSION_ACK after {self.restarts} restarts")
-                return []
+                return self._abandon_msgs()
             self.restarts += 1
             return self._send_count(now)
         assert self._last_sent is not None
@@ -489,6 +495,10 @@ class MissionDownload(_Transfer):
             return 0.0
         return 1.0 if self.count == 0 else len(self.items) / self.count
 
+    def _abandon_msgs(self) -> list[Any]:
+        """Cancel only once the vehicle is sending (it answered with MISSION_COUNT)."""
+        return super()._abandon_msgs() if self.count else []
+
     def _send_list(self, now: float = 0.0) -> list[Any]:
         return [self.enc.mission_request_list_encode(self.target_sysid, self.target_compid, self.mission_type)]
 
@@ -549,6 +559,10 @@ class MissionClear(_Transfer):
 
     kind = "mission clear"
 
+    def _abandon_msgs(self) -> list[Any]:
+        """A clear is one request, not a transaction: nothing to cancel."""
+        return []
+
     def _send_clear(self, now: float = 0.0) -> list[Any]:
         return [self.enc.mission_clear_all_encode(self.target_sysid, self.target_compid, self.mission_type)]
 
@@ -566,6 +580,58 @@ class MissionClear(_Transfer):
             self._finish(now, "done", "MAV_MISSION_ACCEPTED")
             return []
         return self._vehicle_error(now, msg, "to MISSION_CLEAR_ALL")
+
+
+_FLOAT_FRAME = {v: k for k, v in _INT_FRAME.items()}
+POS_TOL_E7 = 2  # 1e-7 degrees (about 1 cm at the equator): int32 storage round trip
+ALT_TOL_M = 0.02  # ArduPilot stores altitudes in whole centimetres
+PARAM_TOL = 1e-3
+
+
+def _close(a: float, b: float, tol: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= tol + 1e-6 * max(abs(a), abs(b))
+
+
+def same_item(
+    a: MissionItem, b: MissionItem, *, pos_tol_e7: int = POS_TOL_E7, alt_tol_m: float = ALT_TOL_M,
+    param_tol: float = PARAM_TOL,
+) -> bool:  # fmt: skip
+    """Whether two mission items mean the same: command, frame (float and _INT frames alike), autocontinue, params and
+    position within the tolerances (NaN equals NaN); `current` is the vehicle's business and is not compared."""
+    if a.command != b.command or a.autocontinue != b.autocontinue:
+        return False
+    if _INT_FRAME.get(a.frame, a.frame) != _INT_FRAME.get(b.frame, b.frame):
+        return False
+    params = ((a.param1, b.param1), (a.param2, b.param2), (a.param3, b.param3), (a.param4, b.param4))
+    if not all(_close(p, q, param_tol) for p, q in params):
+        return False
+    if abs(a.x - b.x) > pos_tol_e7 or abs(a.y - b.y) > pos_tol_e7:
+        return False
+    return _close(a.z, b.z, alt_tol_m)
+
+
+def same_mission(
+    a_items: Iterable[MissionItem | Mapping[str, Any]],
+    b_items: Iterable[MissionItem | Mapping[str, Any]],
+    *,
+    home_item: bool = True,
+    pos_tol_e7: int = POS_TOL_E7,
+    alt_tol_m: float = ALT_TOL_M,
+    param_tol: float = PARAM_TOL,
+) -> bool:
+    """Whether a mission read back from a vehicle is the one that would be uploaded, so that it need not be sent
+    again (every accepted upload is a flash write on ArduPilot). With `home_item` (ArduPilot) item 0 is ignored:
+    the vehicle replaces it with its home. Floats compare within the tolerances (see same_item)."""
+    a, b = normalise_items(a_items), normalise_items(b_items)
+    if len(a) != len(b):
+        return False
+    start = 1 if home_item else 0
+    return all(
+        same_item(x, y, pos_tol_e7=pos_tol_e7, alt_tol_m=alt_tol_m, param_tol=param_tol)
+        for x, y in zip(a[start:], b[start:], strict=True)
+    )
 
 
 def with_items(upload: MissionUpload, items: Iterable[MissionItem | Mapping[str, Any]]) -> MissionUpload:
