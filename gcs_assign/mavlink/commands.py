@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from gcs_assign.autopilot.modes import ARDUCOPTER_MODES
 from gcs_assign.mavlink.link import DEFAULT_COMPID, DEFAULT_SYSID, mavlink
 
 CMD_TIMEOUT_S = 1.0
@@ -18,19 +19,8 @@ CMD_RETRIES = 3
 IN_PROGRESS_TIMEOUT_S = 5.0
 FORCE_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2 to force arm/disarm
 
-COPTER_MODES: dict[str, int] = {
-    "STABILIZE": 0,
-    "ACRO": 1,
-    "ALT_HOLD": 2,
-    "AUTO": 3,
-    "GUIDED": 4,
-    "LOITER": 5,
-    "RTL": 6,
-    "CIRCLE": 7,
-    "LAND": 9,
-    "BRAKE": 17,
-    "SMART_RTL": 21,
-}
+# ArduCopter's mode table lives with its dialect (gcs_assign.autopilot.modes); kept importable here
+COPTER_MODES: dict[str, int] = ARDUCOPTER_MODES
 """ArduCopter custom_mode numbers (HEARTBEAT.custom_mode, MAV_CMD_DO_SET_MODE param2)."""
 
 _ENCODER = mavlink.MAVLink(None, DEFAULT_SYSID, DEFAULT_COMPID)
@@ -418,6 +408,132 @@ class Sequence(_StepBase):
             self.failed_step_name = step.name if step is not None else None
             self._finish(now, "failed", "CANCELLED", f"CANCELLED: {reason}")
         return out
+
+
+class Fallback(_StepBase):
+    """Try alternatives in order until one succeeds (e.g. MAV_CMD_NAV_RETURN_TO_LAUNCH, then the RTL mode): a refusal
+    or a timeout of one moves to the next; the step fails only when every alternative failed, naming each."""
+
+    def __init__(self, alternatives: Iterable[Step | Callable[[], Step]], name: str | None = None) -> None:
+        self._specs = list(alternatives)
+        if not self._specs:
+            raise ValueError("Fallback needs at least one alternative")
+        super().__init__(name or "fallback")
+        self.index = -1
+        self.step: Step | None = None
+        self.errors: list[str] = []
+
+    def _next(self, now: float, out: list[Any]) -> list[Any]:
+        while self.state == "running":
+            if self.step is not None and self.step.state == "running":
+                return out
+            if self.step is not None and self.step.state == "done":
+                self._finish(now, "done", getattr(self.step, "result", None) or "DONE")
+                return out
+            if self.step is not None:
+                self.errors.append(f"{self.step.name}: {self.step.error}")
+            if self.index + 1 >= len(self._specs):
+                last = getattr(self.step, "result", None) or "FAILED"
+                return self._finish(now, "failed", last, f"{last}: every way failed ({'; '.join(self.errors)})") or out
+            self.index += 1
+            spec = self._specs[self.index]
+            self.step = spec if hasattr(spec, "on_message") else spec()  # type: ignore[operator]
+            out.extend(self.step.start(now))  # type: ignore[union-attr]
+        return out
+
+    def start(self, now: float) -> list[Any]:
+        """Start the first alternative."""
+        self._begin(now)
+        return self._next(now, [])
+
+    def on_message(self, msg: Any, now: float) -> list[Any]:
+        """Feed the running alternative."""
+        if self.state != "running" or self.step is None:
+            return []
+        return self._next(now, list(self.step.on_message(msg, now)))
+
+    def tick(self, now: float) -> list[Any]:
+        """Tick the running alternative."""
+        if self.state != "running" or self.step is None:
+            return []
+        return self._next(now, list(self.step.tick(now)))
+
+    def cancel(self, now: float, reason: str = "cancelled by station") -> list[Any]:
+        """Cancel the running alternative and fail."""
+        out: list[Any] = []
+        if self.state == "running":
+            if self.step is not None and hasattr(self.step, "cancel"):
+                out = list(self.step.cancel(now, reason))  # type: ignore[attr-defined]
+            self._finish(now, "failed", "CANCELLED", f"CANCELLED: {reason}")
+        return out
+
+
+class SetCurrentMessage(_StepBase):
+    """MISSION_SET_CURRENT (the message, for vehicles without MAV_CMD_DO_SET_MISSION_CURRENT): resend until the
+    vehicle's MISSION_CURRENT shows seq; fail after max_retries."""
+
+    def __init__(
+        self,
+        target_sysid: int,
+        seq: int,
+        target_compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
+        *,
+        timeout_s: float = CMD_TIMEOUT_S,
+        max_retries: int = CMD_RETRIES,
+        encoder: Any = None,
+        gcs_sysid: int | None = None,
+        gcs_compid: int | None = None,
+        **_ignored: Any,
+    ) -> None:
+        super().__init__(f"mission set current {seq}")
+        self.target_sysid, self.target_compid, self.seq = target_sysid, target_compid, seq
+        self.timeout_s, self.max_retries = timeout_s, max_retries
+        if encoder is None and gcs_sysid is not None:
+            encoder = mavlink.MAVLink(None, gcs_sysid, gcs_compid if gcs_compid is not None else DEFAULT_COMPID)
+        self.enc = encoder or _ENCODER
+        self._deadline = 0.0
+
+    def _msg(self) -> Any:
+        return self.enc.mission_set_current_encode(self.target_sysid, self.target_compid, self.seq)
+
+    def start(self, now: float) -> list[Any]:
+        """Send MISSION_SET_CURRENT."""
+        self._begin(now)
+        self._deadline = now + self.timeout_s
+        return [self._msg()]
+
+    def on_message(self, msg: Any, now: float) -> list[Any]:
+        """Done on MISSION_CURRENT(seq) from the target."""
+        if (
+            self.state == "running"
+            and msg.get_type() == "MISSION_CURRENT"
+            and msg.get_header().srcSystem == self.target_sysid
+            and int(msg.seq) == self.seq
+        ):
+            self._finish(now, "done", "CONFIRMED")
+        return []
+
+    def tick(self, now: float) -> list[Any]:
+        """Resend, or fail after max_retries."""
+        if self.state != "running" or now < self._deadline:
+            return []
+        if self.retries >= self.max_retries:
+            return self._finish(
+                now, "failed", "TIMEOUT", f"TIMEOUT: no MISSION_CURRENT {self.seq} after {self.retries} retries"
+            )
+        self.retries += 1
+        self._deadline = now + self.timeout_s
+        return [self._msg()]
+
+
+def cmd_set_mode_raw(name: str, base_mode: int, custom_mode: float = 0.0, sub_mode: float = 0.0) -> Command:
+    """MAV_CMD_DO_SET_MODE with explicit params (base mode, custom mode, custom sub mode), for any dialect."""
+    return _cmd(f"set mode {name}", mavlink.MAV_CMD_DO_SET_MODE, base_mode, custom_mode, sub_mode)
+
+
+def cmd_set_standard_mode(name: str, standard_mode: int) -> Command:
+    """MAV_CMD_DO_SET_STANDARD_MODE (MAV_STANDARD_MODE_*), the autopilot-neutral mode switch."""
+    return _cmd(f"set standard mode {name}", mavlink.MAV_CMD_DO_SET_STANDARD_MODE, standard_mode)
 
 
 def launch_sequence(
