@@ -101,6 +101,11 @@ def test_dialect_is_chosen_from_heartbeat_autopilot() -> None:
     assert for_heartbeat(M.MAV_AUTOPILOT_PX4).name == "px4"
     assert for_heartbeat(M.MAV_AUTOPILOT_GENERIC).name == "generic"
     assert for_heartbeat(M.MAV_AUTOPILOT_PX4).home_item is False and for_heartbeat(3).home_item is True
+    px4 = for_heartbeat(M.MAV_AUTOPILOT_PX4)
+    # the names the station compares modes with come from the dialect that decoded them
+    assert px4.mode_name(2, 157, 0x04040000) in px4.mission_modes
+    assert px4.mode_name(2, 157, 0x05040000) in px4.returning_modes
+    assert "RTL" not in px4.returning_modes and "RTL" in for_heartbeat(3).returning_modes
 
 
 def test_px4_custom_mode_bytes_decode_to_names() -> None:

@@ -24,6 +24,8 @@ class Autopilot(Protocol):
     name: str
     failsafe_modes: frozenset[str]  # modes the vehicle enters by itself on a failsafe (LAND, RTL, ...)
     home_item: bool  # item 0 of a mission is a home placeholder the vehicle overwrites (ArduPilot)
+    mission_modes: frozenset[str]  # the mode(s) in which the vehicle flies its uploaded mission
+    returning_modes: frozenset[str]  # modes in which it is going home or landing (no RTL to send)
 
     def mode_name(self, mav_type: int | None, base_mode: int | None, custom_mode: int | None) -> str | None:
         """The flight mode's name (upper case, e.g. AUTO, RTL, LAND, AUTO.MISSION), or None when it is not known."""

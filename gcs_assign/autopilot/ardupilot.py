@@ -28,6 +28,8 @@ class ArduPilot:
     name = "ardupilot"
     failsafe_modes = frozenset({"LAND", "RTL", "SMART_RTL", "BRAKE", "AUTO_RTL"})
     home_item = True
+    mission_modes = frozenset({"AUTO"})
+    returning_modes = frozenset({"RTL", "LAND", "SMART_RTL", "AUTO_RTL"})
     modes = ARDUCOPTER_MODES
 
     def mode_name(self, mav_type: int | None, base_mode: int | None, custom_mode: int | None) -> str | None:

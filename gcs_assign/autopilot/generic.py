@@ -47,6 +47,8 @@ class Generic:
     name = "generic"
     failsafe_modes: frozenset[str] = frozenset()  # base_mode flags cannot tell a failsafe from a commanded mode
     home_item = False
+    mission_modes = frozenset({"AUTO"})
+    returning_modes: frozenset[str] = frozenset()  # base_mode flags do not show RTL or LAND
 
     def mode_name(self, mav_type: int | None, base_mode: int | None, custom_mode: int | None) -> str | None:
         """AUTO, GUIDED, STABILIZE or MANUAL from base_mode's standard flags (the first that is set), else None."""

@@ -84,6 +84,8 @@ class Px4:
     # out: PX4 also holds there at the end of every mission
     failsafe_modes = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND", "TERMINATION"})
     home_item = False
+    mission_modes = frozenset({"AUTO.MISSION"})
+    returning_modes = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
 
     def mode_name(self, mav_type: int | None, base_mode: int | None, custom_mode: int | None) -> str | None:
         """AUTO.MISSION, AUTO.RTL, AUTO.LAND, AUTO.LOITER, POSCTL, ... from custom_mode's main and sub mode bytes."""
