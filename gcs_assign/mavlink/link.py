@@ -942,15 +942,17 @@ class Link:
                 self._reject(verdict if isinstance(verdict, str) and verdict else "filtered")
                 return
             pinned = self._pinned.get(sysid)  # the hook may have re-pinned
-        comp = (sysid, compid)
-        if comp in self._own_address and pinned != addr:
-            # a declared component on its own address (a camera on a companion computer); its frames routed
-            # through the autopilot's pinned address are accepted as any other component's
+        if pinned == addr:  # the common case: the vehicle's own address (any component routed through it)
+            self._last_seen[sysid] = now
+            if verified:
+                self._verified_at[sysid] = now
+        elif (sysid, compid) in self._own_address:
+            # a declared component on its own address (a camera on a companion computer)
+            comp = (sysid, compid)
             if not self._admit(comp, self._comp_pinned, sysid, addr, now, verified, f"sysid {sysid} compid {compid}"):
                 return
         elif not self._admit(sysid, self._pinned, sysid, addr, now, verified, f"sysid {sysid}"):
             return
-        self._heard[addr.index if isinstance(addr, Via) else 0] = True
         self.counters["received"] += 1
         self._pending.append(_new_received(sysid, compid, m, addr, now, verified))
 
@@ -1018,6 +1020,7 @@ class Link:
         now = self.clock()
         deadline = None if self.max_poll_s is None else time.perf_counter() + self.max_poll_s
         live = list(range(len(self.transports)))  # round robin: a flood on one radio cannot starve another
+        multi, heard = self._multi, self._heard
         while live and len(self._pending) < max_msgs:
             if deadline is not None and time.perf_counter() > deadline:
                 self.counters["poll_budget_hits"] += 1
@@ -1032,7 +1035,10 @@ class Link:
                 if chunk is None:
                     live.remove(i)
                     continue
-                self._feed(chunk[0], self._wrap(i, chunk[1]), now, tr.stream)  # type: ignore[arg-type]
+                before = self.counters["received"]
+                self._feed(chunk[0], self._wrap(i, chunk[1]) if multi else chunk[1], now, tr.stream)
+                if not heard[i] and self.counters["received"] != before:
+                    heard[i] = True
                 if len(self._pending) >= max_msgs:
                     break
         pending = self._pending
