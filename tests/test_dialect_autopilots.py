@@ -228,6 +228,14 @@ def test_px4_retask_in_the_air_restarts_at_item_0_without_arming() -> None:
     assert seq.state == "done", seq.error
     assert [c[0] for c in commands(sent)] == [M.MAV_CMD_DO_SET_MISSION_CURRENT, M.MAV_CMD_MISSION_START]
     assert [m.seq for m in sent if m.get_type() == "MISSION_SET_CURRENT"] == [0]
+    # neither way answered (a station that does not route MISSION_CURRENT): best effort, the mission still starts
+    deaf = for_heartbeat(M.MAV_AUTOPILOT_PX4).launch_sequence(done(), 1, 20.0, airborne=True)
+    sent = drive(deaf, lambda m: veh(m) if m.get_type() == "COMMAND_LONG" and m.command != 224 else [])
+    assert deaf.state == "done" and deaf.steps[1].result == "SKIPPED" and "every way failed" in deaf.steps[1].error
+    assert commands(sent)[-1][0] == M.MAV_CMD_MISSION_START
+    on_ground = for_heartbeat(M.MAV_AUTOPILOT_PX4).launch_sequence(done(), 1, 20.0, airborne=False)
+    drive(on_ground, lambda m: [ack(m.command, M.MAV_RESULT_DENIED)] if m.get_type() == "COMMAND_LONG" else [])
+    assert on_ground.state == "failed" and on_ground.failed_step_name == "arm"  # a required step still fails
 
 
 def test_generic_rtl_falls_back_to_the_standard_mode() -> None:

@@ -6,9 +6,12 @@ machines the Station drives (MissionUpload, the dialect's launch and RTL sequenc
 MAV_AUTOPILOT_GENERIC; the byte bridge between MAVSDK and the socket rewrites only that HEARTBEAT (autopilot PX4,
 type quadrotor, base mode with CUSTOM_MODE_ENABLED, as PX4 sends it). Every other frame is MAVSDK's own.
 
-Two vehicles: MAVSDK as it comes (MISSION_START and RTL go unanswered, so the mission starts by the AUTO.MISSION
-mode and RTL by the AUTO.RTL mode, the dialect's fallbacks), and one that answers MISSION_START and
-NAV_RETURN_TO_LAUNCH as PX4 does, through MAVSDK's MavlinkDirectServer.
+A vehicle in Mission mode completes one item every 0.3 s (its position jumps there) and holds after the last;
+a newly uploaded mission waits for its start. The dialect runs against two vehicles: MAVSDK as it comes
+(MISSION_START and RTL go unanswered, so the mission starts by the AUTO.MISSION mode and RTL by the AUTO.RTL
+mode, the dialect's fallbacks), and one that answers MISSION_START and NAV_RETURN_TO_LAUNCH as PX4 does,
+through MAVSDK's MavlinkDirectServer. Then the real Station flies the paper case with two such vehicles (each
+with MAVSDK's camera component) to every goal achieved and RTL.
 """
 
 from __future__ import annotations
@@ -34,7 +37,14 @@ from mavsdk.asyncio.plugins.mission_raw_server import MissionRawServerAsync  # n
 from mavsdk.asyncio.plugins.telemetry_server import TelemetryServerAsync  # noqa: E402
 from mavsdk.plugins.action_server import AllowableFlightModes, FlightMode  # noqa: E402
 from mavsdk.plugins.mavlink_direct_server import MavlinkMessage  # noqa: E402
-from mavsdk.plugins.telemetry_server import Battery, Heading, Position, VelocityNed  # noqa: E402
+from mavsdk.plugins.telemetry_server import (  # noqa: E402
+    Battery,
+    Heading,
+    LandedState,
+    Position,
+    VelocityNed,
+    VtolState,
+)
 
 from gcs_assign.autopilot import for_heartbeat  # noqa: E402
 from gcs_assign.mavlink.link import Link, mavlink  # noqa: E402
@@ -50,9 +60,22 @@ M = mavlink
 class MavsdkPx4:
     """A vehicle run by MAVSDK in its own thread and event loop, bridged to a UDP socket (see the module doc)."""
 
-    def __init__(self, station_port: int, *, answer_commands: bool) -> None:
+    def __init__(
+        self,
+        station_port: int,
+        *,
+        answer_commands: bool,
+        sysid: int = 1,
+        camera: bool = False,
+        home: tuple[float, float, float] = HOME,
+    ) -> None:
         self.station = ("127.0.0.1", station_port)
         self.answer_commands = answer_commands
+        self.sysid, self.camera, self.home = sysid, camera, home
+        self.position = (home[0], home[1], 0.0)  # lat, lon, altitude above home
+        self.armed = False
+        self._current = 0  # the item being flown
+        self.flying = False
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
@@ -64,7 +87,7 @@ class MavsdkPx4:
         self.commands: list[int] = []  # commands answered through MavlinkDirectServer
         self._parser = M.MAVLink(None)
         self._parser.robust_parsing = True
-        self._hb_enc = M.MAVLink(None, 1, 1)
+        self._hb_enc = M.MAVLink(None, sysid, 1)
         self.thread = threading.Thread(target=self._main, daemon=True)
 
     def __enter__(self) -> MavsdkPx4:
@@ -110,11 +133,13 @@ class MavsdkPx4:
 
     async def _run(self) -> None:
         cfg = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
-        cfg.system_id = 1
+        cfg.system_id = self.sysid
         async with Mavsdk(cfg) as sdk:
             await sdk.add_any_connection("raw://")
             sdk._mavsdk.subscribe_raw_bytes_to_be_sent(self._out)
             sc = sdk._mavsdk.server_component(0)
+            if self.camera:  # MAVSDK's camera server component: compid 100, its own HEARTBEAT
+                sdk._mavsdk.server_component_by_type(ComponentType.CAMERA)
             action, mission = ActionServerAsync(sc), MissionRawServerAsync(sc)
             telemetry, direct = TelemetryServerAsync(sc), MavlinkDirectServerAsync(sc)
             await action.set_armable(True, True)
@@ -136,6 +161,7 @@ class MavsdkPx4:
                 asyncio.create_task(self._telemetry(telemetry)),
                 asyncio.create_task(self._incoming(mission)),
                 asyncio.create_task(self._fly(action, mission)),
+                asyncio.create_task(self._arming(action)),
             ]
             if self.answer_commands:
                 tasks += [
@@ -163,18 +189,28 @@ class MavsdkPx4:
 
     async def _telemetry(self, telemetry: TelemetryServerAsync) -> None:
         while True:
-            pos = Position(HOME[0], HOME[1], HOME[2], 0.0)
+            lat, lon, up = self.position
+            pos = Position(lat, lon, self.home[2] + up, up)
             await telemetry.publish_position(pos, VelocityNed(0.0, 0.0, 0.0), Heading(0.0))
-            await telemetry.publish_battery(Battery(15.8, 0.93))
+            battery = Battery(15.8, 0.93)  # MAVSDK takes the fraction and sends percent
+            await telemetry.publish_battery(battery)
+            await telemetry.publish_sys_status(battery, True, True, True, True, True)
+            landed = LandedState.IN_AIR if up > 1.0 else LandedState.ON_GROUND
+            await telemetry.publish_extended_sys_state(VtolState.UNDEFINED, landed)
             await asyncio.sleep(0.25)
+
+    async def _arming(self, action: ActionServerAsync) -> None:
+        async for _result, arm in action.subscribe_arm_disarm():
+            self.armed = bool(arm.arm)
 
     async def _incoming(self, mission: MissionRawServerAsync) -> None:
         async for _result, plan in mission.subscribe_incoming_mission():
             self.missions.append(list(plan.mission_items))
+            self._current = 0
+            self.flying = False  # a new mission waits for its start (MISSION_START or the AUTO.MISSION mode)
 
     async def _fly(self, action: ActionServerAsync, mission: MissionRawServerAsync) -> None:
         """In Mission mode, complete one item every 0.3 s (MAVSDK sends MISSION_ITEM_REACHED and MISSION_CURRENT)."""
-        flying = False
         queue: asyncio.Queue[Any] = asyncio.Queue()
 
         async def modes() -> None:
@@ -187,13 +223,32 @@ class MavsdkPx4:
                 try:
                     mode = await asyncio.wait_for(queue.get(), 0.3)
                     self.modes.append(FlightMode(mode).name)
-                    flying = mode == FlightMode.MISSION
+                    self.flying = mode == FlightMode.MISSION
+                    if mode == FlightMode.RETURN_TO_LAUNCH:  # home and landed a moment later
+                        await asyncio.sleep(1.0)
+                        self.position = (self.home[0], self.home[1], 0.0)
                 except TimeoutError:
                     pass
-                if flying and self.missions:
-                    await mission.set_current_item_complete()
+                if self.flying and self.missions:
+                    self.flying = await self._complete_item(mission)  # at the end it holds there
         finally:
             watcher.cancel()
+
+    async def _complete_item(self, mission: MissionRawServerAsync) -> bool:
+        """Arrive at the current item (the position jumps there, 30 m up) and report it reached; False once the
+        last one is reached (a new upload waits for the next start, MISSION_START or the AUTO.MISSION mode)."""
+        items = self.missions[-1]
+        if self._current >= len(items):
+            return False
+        if self._current < len(items):
+            it = items[self._current]
+            if it.command == M.MAV_CMD_NAV_WAYPOINT:
+                self.position = (it.x / 1e7, it.y / 1e7, 30.0)
+            elif it.command == M.MAV_CMD_NAV_TAKEOFF:
+                self.position = (self.position[0], self.position[1], 30.0)
+            self._current += 1
+        await mission.set_current_item_complete()
+        return self._current < len(items)
 
     async def _answer(self, direct: MavlinkDirectServerAsync, action: ActionServerAsync, cmd: int, mode: Any) -> None:
         """Answer a command MAVSDK's ActionServer leaves alone, as PX4's commander does: switch mode, ACCEPTED."""
@@ -311,3 +366,63 @@ def test_px4_mission_accepted_started_progress_and_rtl(station: MiniStation, ans
         )
     finally:
         vehicle.__exit__()
+
+
+@pytest.mark.timeout(240)
+def test_station_flies_the_paper_case_with_two_mavsdk_px4_vehicles() -> None:
+    """The real Station on a real Link with two MAVSDK PX4 vehicles (each with MAVSDK's camera component): it picks
+    the PX4 dialect from their heartbeats, uploads PX4 missions (takeoff first), starts them, follows their
+    progress to every goal achieved, and sends them home (RTL acked by the AUTO.RTL mode)."""
+    from gcs_assign.mission import default_mission
+    from gcs_assign.provision import obtain_policies
+    from gcs_assign.station import Station
+
+    mission = default_mission()
+    policy = obtain_policies(mission, None, progress=None, say=lambda _s: None)
+    base = (mission.base.lat, mission.base.lon, 584.0)
+    link = Link("udpin:127.0.0.1:0")
+    port = link.transport.local_address[1]  # type: ignore[attr-defined]
+    st = Station(mission, policy, link)
+    heard: list[tuple[float, int, str, int]] = []
+    station_accept = link.accept
+
+    def watch(info: Any) -> Any:
+        if info.msg.get_type() in ("MISSION_ITEM_REACHED", "MISSION_CURRENT"):
+            heard.append((time.monotonic(), info.sysid, info.msg.get_type(), int(info.msg.seq)))
+        return station_accept(info) if station_accept is not None else True
+
+    link.accept = watch
+    vehicles = []
+    try:
+        for sysid in (1, 2):
+            try:
+                vehicles.append(MavsdkPx4(port, answer_commands=False, sysid=sysid, camera=True, home=base).__enter__())
+            except Exception as exc:
+                pytest.skip(f"MAVSDK vehicle cannot start: {exc}")
+        t0 = time.monotonic()
+        end = t0 + 150
+        while time.monotonic() < end:
+            st.step()
+            if all(g == 0 for g in st.goals.priorities) and all("RETURN_TO_LAUNCH" in v.modes for v in vehicles):
+                break
+            time.sleep(0.01)
+        text = [e["text"] for e in st.events]
+        assert {s.autopilot.name for s in st.vehicles.values()} == {"px4"}, text
+        assert st.uploads["ok"] >= 2, text
+        for v in vehicles:
+            assert v.missions, text
+            for items in v.missions:  # PX4 layout: no home placeholder; takeoff only from the ground
+                assert items[0].command in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_WAYPOINT)
+                assert all(i.command != M.MAV_CMD_NAV_TAKEOFF for i in items[1:])
+            assert v.missions[0][0].command == M.MAV_CMD_NAV_TAKEOFF
+            assert "MISSION" in v.modes
+        assert len(st.achievements) >= 3 and all(g == 0 for g in st.goals.priorities), text
+        assert all("RETURN_TO_LAUNCH" in v.modes for v in vehicles), text
+        assert {sysid for _t, sysid, kind, _seq in heard if kind == "MISSION_ITEM_REACHED"} == {1, 2}
+        assert st.link.counters["rejected"]["address_conflict"] == 0
+        wall = time.monotonic() - t0
+        print(f"station: {wall:.0f} s wall, {len(st.decisions)} decisions, uploads {st.uploads}, {st.achievements}")
+    finally:
+        for v in vehicles:
+            v.__exit__()
+        link.close()

@@ -127,7 +127,8 @@ class Px4:
         self, upload: Step, target_sysid: int, takeoff_alt_m: float, *, airborne: bool, **tracker_kw: Any
     ) -> Sequence:
         """On the ground: upload (takeoff is item 0), arm, MISSION_START (else AUTO.MISSION). Airborne: upload,
-        continue at item 0 (the command, else the MISSION_SET_CURRENT message), then start the mission."""
+        continue at item 0 (the command, else the MISSION_SET_CURRENT message; best effort, as the upload already
+        marks item 0 current), then start the mission."""
         steps: list[Any] = [upload]
         if airborne:
             steps.append(
@@ -137,6 +138,7 @@ class Px4:
                         lambda: SetCurrentMessage(target_sysid, 0, **tracker_kw),
                     ],
                     name="mission current 0",
+                    required=False,  # best effort: the upload marks item 0 current (PX4 and MAVSDK start there)
                 )
             )
         else:

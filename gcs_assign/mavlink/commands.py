@@ -414,11 +414,14 @@ class Fallback(_StepBase):
     """Try alternatives in order until one succeeds (e.g. MAV_CMD_NAV_RETURN_TO_LAUNCH, then the RTL mode): a refusal
     or a timeout of one moves to the next; the step fails only when every alternative failed, naming each."""
 
-    def __init__(self, alternatives: Iterable[Step | Callable[[], Step]], name: str | None = None) -> None:
+    def __init__(
+        self, alternatives: Iterable[Step | Callable[[], Step]], name: str | None = None, *, required: bool = True
+    ) -> None:
         self._specs = list(alternatives)
         if not self._specs:
             raise ValueError("Fallback needs at least one alternative")
         super().__init__(name or "fallback")
+        self.required = required  # False: when every way failed, finish "done" with result SKIPPED (best effort)
         self.index = -1
         self.step: Step | None = None
         self.errors: list[str] = []
@@ -434,7 +437,12 @@ class Fallback(_StepBase):
                 self.errors.append(f"{self.step.name}: {self.step.error}")
             if self.index + 1 >= len(self._specs):
                 last = getattr(self.step, "result", None) or "FAILED"
-                return self._finish(now, "failed", last, f"{last}: every way failed ({'; '.join(self.errors)})") or out
+                why = f"every way failed ({'; '.join(self.errors)})"
+                if not self.required:
+                    self._finish(now, "done", "SKIPPED", f"skipped: {why}")
+                else:
+                    self._finish(now, "failed", last, f"{last}: {why}")
+                return out
             self.index += 1
             spec = self._specs[self.index]
             self.step = spec if hasattr(spec, "on_message") else spec()  # type: ignore[operator]
