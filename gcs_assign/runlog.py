@@ -7,6 +7,7 @@ import functools
 import json
 import logging
 import math
+import os
 import socket
 import threading
 import uuid
@@ -18,9 +19,17 @@ from typing import Any, Self, TypeVar
 from urllib.parse import urlsplit
 
 import pyarrow as pa
-import rerun as rr
-import rerun.blueprint as rrb
-from rerun.chunk import RrdReader
+
+# Rerun's Rust logger reads RUST_LOG once, when rerun is first imported. Two of its warnings duplicate what this
+# module reports itself as one clean line: the dropped in-memory buffer of a stream whose file sink could not be
+# opened, and a truncated .rrd read up to its last complete message (`summarise` says "complete": false).
+# A user's own RUST_LOG wins.
+RERUN_LOG_DEFAULT = "warn,re_sdk::log_sink=error,re_log_encoding=error"
+os.environ.setdefault("RUST_LOG", RERUN_LOG_DEFAULT)
+
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+from rerun.chunk import RrdReader  # noqa: E402
 
 __all__ = [
     "HEALTHY_FAULT_INDEX",
@@ -29,6 +38,7 @@ __all__ = [
     "LatLon",
     "RunLog",
     "RunLogError",
+    "check_writable",
     "default_blueprint",
     "summarise",
 ]
@@ -110,6 +120,24 @@ def _arr(values: Sequence[Any], kind: pa.DataType) -> pa.Array:
 
 def _one(value: Any, kind: pa.DataType) -> pa.Array:
     return pa.array([value], type=kind)
+
+
+def check_writable(path: str | Path) -> None:
+    """Raise RunLogError (one line) unless a recording can be written at `path`; leaves no file behind."""
+    target = Path(path)
+    if target.is_dir():
+        raise RunLogError(f"{target}: is a directory, not a file")
+    if not target.parent.is_dir():
+        raise RunLogError(f"{target}: directory {target.parent} does not exist")
+    existed = target.exists()
+    try:
+        with open(target, "ab"):
+            pass
+    except OSError as exc:
+        raise RunLogError(f"{target}: cannot write recording ({exc.strerror or exc})") from None
+    if not existed:
+        with contextlib.suppress(OSError):
+            target.unlink()
 
 
 def _probe_viewer(url: str, timeout_s: float = 1.0) -> None:
@@ -197,8 +225,7 @@ class RunLog:
             return
         sinks: list[Any] = []
         if self.path is not None:
-            if not self.path.parent.is_dir():
-                raise RunLogError(f"{self.path}: directory {self.path.parent} does not exist")
+            check_writable(self.path)  # before any Rerun object exists: nothing buffered, nothing to drop
             try:
                 sinks.append(rr.FileSink(str(self.path)))
             except (RuntimeError, OSError) as exc:

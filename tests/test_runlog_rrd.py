@@ -5,7 +5,10 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -292,20 +295,26 @@ def test_missing_dir_and_garbage_files_are_clean_errors(tmp_path: Path) -> None:
 
 
 def test_truncated_and_corrupted_files_never_raise_anything_else(run_rrd: Path, tmp_path: Path) -> None:
+    # rerun-sdk <= 0.41 refuses most truncated files; 0.46 reads them up to the last complete message. Either is
+    # fine, as long as it is a one-line RunLogError or a summary marked incomplete that holds only what was logged.
     data = run_rrd.read_bytes()
+    full = summarise(run_rrd)
     bad = tmp_path / "bad.rrd"
-    errors = 0
-    cuts = [8, 100, len(data) // 3, len(data) // 2, len(data) - 200, len(data) - 1]
-    for cut in cuts:
+    outcomes = []
+    for cut in [8, 100, len(data) // 3, len(data) // 2, len(data) - 200, len(data) - 1]:
         bad.write_bytes(data[:cut])
         try:
             s = summarise(bad)
         except RunLogError as exc:
             assert str(bad) in str(exc) and "\n" not in str(exc)
-            errors += 1
+            outcomes.append("error")
         else:
-            assert s["complete"] is False  # only the footer was lost
-    assert errors >= 3
+            assert s["complete"] is False  # the footer (at least) was lost, and the summary says so
+            assert s["decisions"] == full["decisions"][: len(s["decisions"])]
+            assert s["uploads"] == full["uploads"][: len(s["uploads"])]
+            outcomes.append("partial")
+    assert outcomes[0] == "error"  # 8 bytes: not even a header
+    assert outcomes[-1] == "partial"  # only the footer's last byte is missing: everything logged is there
     for offset in range(200, len(data) - 100, max(1, len(data) // 25)):
         mutated = bytearray(data)
         for k in range(8):
@@ -313,6 +322,34 @@ def test_truncated_and_corrupted_files_never_raise_anything_else(run_rrd: Path, 
         bad.write_bytes(bytes(mutated))
         with contextlib.suppress(RunLogError):  # an error is fine; any other exception fails the test
             summarise(bad)
+
+
+def test_review_of_a_truncated_file_prints_no_stray_rerun_warning(run_rrd: Path, tmp_path: Path) -> None:
+    # Rerun's logger is set up when rerun is first imported, so only a fresh process shows what a user sees.
+    data = run_rrd.read_bytes()
+    bad = tmp_path / "cut.rrd"
+    bad.write_bytes(data[: len(data) // 2])
+    env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_assign", "review", str(bad)], capture_output=True, text=True, timeout=60, env=env
+    )
+    if proc.returncode == 0:  # rerun-sdk >= 0.46 reads up to the cut; the summary says the file is incomplete
+        assert "no footer" in proc.stdout
+        assert proc.stderr == "", proc.stderr
+    else:  # older rerun-sdk refuse the file: one line, ours
+        assert proc.returncode == 2
+        assert proc.stderr.startswith("gcs-assign review: error:") and proc.stderr.count("\n") == 1, proc.stderr
+
+
+def test_unwritable_recording_path_is_one_clean_line(tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
+    code = "from gcs_assign.runlog import RunLog\ntry:\n    RunLog('/proc/x.rrd')\nexcept Exception as e:\n    print(e)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert proc.stdout.strip().startswith("/proc/x.rrd: cannot write recording")
+    assert proc.stderr == ""  # no "Dropping data in MemorySink" from a half-built stream
+    with pytest.raises(RunLogError, match="is a directory"):
+        RunLog(tmp_path)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_review_cli_prints_summary_and_json(run_rrd: Path, capsys: pytest.CaptureFixture[str]) -> None:
