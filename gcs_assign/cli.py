@@ -19,7 +19,24 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "goals": ("goals", "list or change goal priorities of a running station"),
     "status": ("status", "show the state of a running station"),
     "review": ("review", "summarise a recorded run (.rrd)"),
+    "key": ("key", "make a MAVLink 2 signing key file (32 random bytes, mode 0600)"),
+    "vehicle": ("vehicle", "operator actions on a vehicle of a running station (battery swap done)"),
 }
+
+
+EPILOG = """\
+examples:
+  gcs-assign demo                                   the paper's case study on a mock fleet (about 20 s)
+  gcs-assign solve --preset paper --out policies/   solve both MDP levels offline
+  gcs-assign key new fleet.key                      a MAVLink 2 signing key (32 random bytes, mode 0600)
+  gcs-assign run --connect udpin:0.0.0.0:14550 --policies policies/ --rrd run.rrd
+                                                    the station beside a GCS (Ctrl-C stops it)
+  gcs-assign status                                 vehicles, goals and link of the running station
+  gcs-assign goals set 2 high                       change a goal's priority
+  gcs-assign vehicle charged 1                      UAV 1's battery swap is done
+  gcs-assign review run.rrd                         what happened in a recorded run
+
+`gcs-assign COMMAND --help` describes each command; README.md has a complete operator session."""
 
 
 class CommandError(Exception):
@@ -31,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gcs-assign",
         description="Fault- and battery-aware task assignment for UAV search teams over MAVLink.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"gcs-assign {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -35,11 +35,14 @@ __all__ = [
     "ControlError",
     "ControlServer",
     "default_state_dir",
+    "find_runtime_files",
     "normalise_url",
     "parse_priority",
     "read_runtime_file",
     "remove_runtime_file",
     "resolve_client",
+    "runtime_file_name",
+    "station_views",
     "validate_status",
     "write_runtime_file",
 ]
@@ -50,13 +53,15 @@ MAX_BODY_BYTES = 64 * 1024
 MAX_CONNECTIONS = 32
 REQUEST_TIMEOUT_S = 5.0
 DRAIN_LIMIT = 1024 * 1024
-RUNTIME_FILE = "control.json"
+RUNTIME_FILE = "control.json"  # the single file of stations before per-address files; still read
+RUNTIME_PREFIX = "control-"
 REJECT_COUNTERS = ("unsigned", "bad_signature", "unknown_sysid", "malformed")
 VEHICLE_FIELDS = ("soc", "range_flags", "fault_index", "available", "region", "assignment", "last_heartbeat_age_s")
 
 StatusFn = Callable[[], dict[str, Any]]
 GoalsFn = Callable[[], list[dict[str, Any]]]
 SetGoalFn = Callable[[int, int], dict[str, Any]]
+ChargedFn = Callable[[int], dict[str, Any]]
 
 
 class ControlError(Exception):
@@ -151,12 +156,45 @@ def default_state_dir() -> Path:
     return Path.home() / ".cache" / "gcs-assign"
 
 
-def write_runtime_file(directory: str | Path, url: str, token: str) -> Path:
-    """Atomically write `control.json` ({url, token, pid}, mode 0600) in `directory` (made 0700); return its path."""
+def runtime_file_name(url: str) -> str:
+    """The runtime file of the station serving `url`: `control-HOST-PORT.json` (one per control address)."""
+    parts = urlsplit(normalise_url(url))
+    host = (parts.hostname or "127.0.0.1").replace(":", "_")  # an IPv6 address stays one safe file name
+    return f"{RUNTIME_PREFIX}{host}-{parts.port}.json"
+
+
+def _pid_alive(pid: Any) -> bool:
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def write_runtime_file(
+    directory: str | Path, url: str, token: str, *, warn: Callable[[str], None] | None = None
+) -> Path:
+    """Atomically write this station's runtime file ({url, token, pid}, mode 0600, named by `runtime_file_name`)
+    in `directory` (made 0700); return its path. If another live process holds that file, say so through `warn`
+    (default: the log) and take it over."""
     folder = Path(directory)
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-    target = folder / RUNTIME_FILE
-    tmp = folder / f".{RUNTIME_FILE}.{os.getpid()}.{secrets.token_hex(4)}"
+    target = folder / runtime_file_name(url)
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        held = json.loads(target.read_text(encoding="utf-8"))
+        pid = held.get("pid")
+        if pid != os.getpid() and _pid_alive(pid):
+            (warn or log.warning)(
+                f"{target} is held by another live process (pid {pid}, {held.get('url')}): taking it over; "
+                "`gcs-assign status` now reaches this station"
+            )
+    tmp = folder / f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}"
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
@@ -172,9 +210,7 @@ def write_runtime_file(directory: str | Path, url: str, token: str) -> Path:
     return target
 
 
-def read_runtime_file(directory: str | Path) -> dict[str, Any]:
-    """Read `control.json` from `directory`: {"url", "token", "pid"}; ControlError if missing or malformed."""
-    path = Path(directory) / RUNTIME_FILE
+def _load_runtime(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -186,18 +222,56 @@ def read_runtime_file(directory: str | Path) -> dict[str, Any]:
     return data
 
 
+def find_runtime_files(directory: str | Path) -> list[Path]:
+    """The station runtime files in `directory`: `control-*.json`, and an old single `control.json`."""
+    folder = Path(directory)
+    found = sorted(folder.glob(f"{RUNTIME_PREFIX}*.json")) if folder.is_dir() else []
+    legacy = folder / RUNTIME_FILE
+    return [*found, legacy] if legacy.is_file() else found
+
+
+def read_runtime_file(directory: str | Path, url: str | None = None) -> dict[str, Any]:
+    """Read a station's runtime file from `directory`: {"url", "token", "pid"}; with `url`, that station's file;
+    without, the only live station's (ControlError if none, or several: then --control picks one)."""
+    folder = Path(directory)
+    if url is not None:
+        return _load_runtime(folder / runtime_file_name(url))
+    files = find_runtime_files(folder)
+    if not files:
+        pattern = folder / f"{RUNTIME_PREFIX}HOST-PORT.json"
+        raise ControlError(f"no running station found (no {pattern}); is `gcs-assign run` running?")
+    if len(files) == 1:
+        return _load_runtime(files[0])
+    infos = []
+    for path in files:
+        with contextlib.suppress(ControlError):
+            infos.append(_load_runtime(path))
+    live = [i for i in infos if _pid_alive(i.get("pid"))]
+    if len(live) == 1:
+        return live[0]
+    if not live and infos:
+        return infos[-1]
+    if not live:
+        return _load_runtime(files[0])  # the reason the first is unreadable
+    urls = ", ".join(sorted(str(i["url"]) for i in live))
+    raise ControlError(f"{len(live)} stations are running ({urls}): choose one with --control HOST:PORT")
+
+
 def remove_runtime_file(directory: str | Path, url: str | None = None) -> None:
-    """Remove `control.json` (only if it still names `url`, when given), at station shutdown."""
-    path = Path(directory) / RUNTIME_FILE
-    with contextlib.suppress(OSError, ValueError):
-        if url is not None and json.loads(path.read_text(encoding="utf-8")).get("url") != url:
-            return
-        path.unlink()
+    """Remove the station's runtime file at shutdown (only if it still names `url`, when given)."""
+    folder = Path(directory)
+    paths = [folder / runtime_file_name(url)] if url is not None else find_runtime_files(folder)
+    for path in paths:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            if url is not None and json.loads(path.read_text(encoding="utf-8")).get("url") != url:
+                continue
+            path.unlink()
 
 
 # -- server -----------------------------------------------------------------------------------------------
 
 _GOAL_ROUTE = re.compile(r"^/goals/([^/]+)$")
+_CHARGED_ROUTE = re.compile(r"^/vehicles/([^/]+)/charged$")
 
 
 class _HttpError(Exception):
@@ -317,13 +391,24 @@ class _Handler(BaseHTTPRequestHandler):
             allowed, route = ("GET", "HEAD"), "goals"
         elif match := _GOAL_ROUTE.match(path):
             allowed, route = ("GET", "HEAD", "PUT"), "goal"
+        elif (match := _CHARGED_ROUTE.match(path)) and control._mark_charged is not None:
+            allowed, route = ("POST",), "charged"
         else:
-            raise _HttpError(404, f"no such endpoint: {path} (try GET /status, GET /goals, PUT /goals/<j>)")
+            raise _HttpError(
+                404,
+                f"no such endpoint: {path} "
+                "(try GET /status, GET /goals, PUT /goals/<j>, POST /vehicles/<sysid>/charged)",
+            )
         if method not in allowed:
             raise _HttpError(405, f"{method} not allowed on {path}", {"Allow": ", ".join(allowed)})
         raw = self._read_body() if method == "PUT" else b""
-        if method == "PUT" or control.require_token_for_reads:
+        if method in ("PUT", "POST") or control.require_token_for_reads:
             self._check_token(control.token)
+        if route == "charged":
+            text = match.group(1)
+            if not text.isdigit() or not 1 <= int(text) <= 255:
+                raise _HttpError(404, f"unknown vehicle {text!r}: a sysid is 1..255")
+            return 200, control._call("mark_charged", control._mark_charged, int(text))
         if route == "status":
             return 200, control._call("get_status", control._get_status)
         goals = control._call("get_goals", control._get_goals)
@@ -425,7 +510,8 @@ class ControlServer:
     """The station's HTTP JSON control API on a daemon thread; the callbacks supply and change the state.
 
     `set_goal(j, priority)` returns the updated goal; it may raise LookupError (-> 404) or ValueError (-> 400);
-    any other exception becomes a 500 with its message and the server keeps serving.
+    any other exception becomes a 500 with its message and the server keeps serving. `mark_charged(sysid)`
+    (optional) serves `POST /vehicles/{sysid}/charged` (token needed), with the same error mapping.
     """
 
     def __init__(
@@ -437,6 +523,7 @@ class ControlServer:
         get_status: StatusFn,
         get_goals: GoalsFn,
         set_goal: SetGoalFn,
+        mark_charged: ChargedFn | None = None,
         require_token_for_reads: bool | None = None,
     ) -> None:
         self.host = host
@@ -445,6 +532,7 @@ class ControlServer:
         self._get_status = get_status
         self._get_goals = get_goals
         self._set_goal = set_goal
+        self._mark_charged = mark_charged
         self.loopback = _is_loopback(host)
         # Reads are open on loopback (read-only, local users); elsewhere they need the token too.
         self.require_token_for_reads = (
@@ -527,6 +615,54 @@ def _is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+# -- station adapter --------------------------------------------------------------------------------------
+
+
+def _with_goal_views(
+    goals: list[dict[str, Any]], regions: Mapping[int, int], assigned: Mapping[int, list[int]]
+) -> list[dict[str, Any]]:
+    """Each goal plus `region` (the mission region it lies in) and `assigned` (sysids currently on it)."""
+    return [{**g, "region": regions.get(g.get("id")), "assigned": assigned.get(g.get("id"), [])} for g in goals]
+
+
+def station_views(station: Any) -> dict[str, Callable[..., Any]]:
+    """The ControlServer callbacks for a Station: its status and goals as the operator views need them (each goal
+    with its region and assigned vehicles, the station's own identity), set_goal, and mark_charged if it has one."""
+    regions = {j: g.region for j, g in enumerate(station.mission.goals, start=1)}
+
+    def assigned_now() -> dict[int, list[int]]:
+        by_goal: dict[int, list[int]] = {}
+        for slot in sorted(station.vehicles.values(), key=lambda s: s.sysid):
+            j = station.assignment[slot.index]
+            if j > 0:
+                by_goal.setdefault(j, []).append(slot.sysid)
+        return by_goal
+
+    def get_status() -> dict[str, Any]:
+        with station.lock:
+            status = dict(station.status())
+            by_goal = assigned_now()
+        status["goals"] = _with_goal_views(status.get("goals") or [], regions, by_goal)
+        link = getattr(station, "link", None)
+        status.setdefault("station", {"sysid": getattr(link, "sysid", None), "compid": getattr(link, "compid", None)})
+        return status
+
+    def get_goals() -> list[dict[str, Any]]:
+        with station.lock:
+            return _with_goal_views(station.goal_list(), regions, assigned_now())
+
+    def set_goal(j: int, priority: int) -> dict[str, Any]:
+        goal = station.set_goal(j, priority)
+        with station.lock:
+            return _with_goal_views([goal], regions, assigned_now())[0]
+
+    views: dict[str, Callable[..., Any]] = {"get_status": get_status, "get_goals": get_goals, "set_goal": set_goal}
+    mark = getattr(station, "mark_charged", None)
+    if callable(mark):
+        views["mark_charged"] = mark
+    return views
 
 
 # -- client -----------------------------------------------------------------------------------------------
@@ -623,6 +759,13 @@ class ControlClient:
             raise ControlError(f"PUT /goals/{j}: the reply is not a JSON object")
         return result
 
+    def mark_charged(self, sysid: int) -> dict[str, Any]:
+        """POST /vehicles/{sysid}/charged (the vehicle's battery swap is done) -> the station's answer."""
+        result = self.request("POST", f"/vehicles/{int(sysid)}/charged", {})
+        if not isinstance(result, dict):
+            raise ControlError(f"POST /vehicles/{sysid}/charged: the reply is not a JSON object")
+        return result
+
 
 def resolve_client(
     control: str | None = None, token: str | None = None, *, state_dir: str | Path | None = None, timeout: float = 5.0
@@ -637,7 +780,7 @@ def resolve_client(
     url = normalise_url(control)
     if token is None:
         with contextlib.suppress(ControlError):
-            info = read_runtime_file(folder)
+            info = read_runtime_file(folder, url)
             if normalise_url(info["url"]) == url:
                 token = info["token"]
     return ControlClient(url, token, timeout=timeout)

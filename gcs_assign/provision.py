@@ -91,3 +91,18 @@ def obtain_policies(
         return load_policies(target if target.exists() else tmp, expect_hash=model.hash)
     except ArtifactError as exc:
         raise ProvisionError(str(exc)) from exc
+
+
+def policies_or_cache(policies_dir: str | Path | None = None) -> Any:
+    """`policies_dir` loaded as it is, else the cached policies of the built-in paper mission (solved and cached on
+    first use): what `--policies` means on every command that reads policies."""
+    from policies.artifacts import ArtifactError, load_policies
+
+    if policies_dir is not None:
+        try:
+            return load_policies(policies_dir)
+        except ArtifactError as exc:
+            raise ProvisionError(str(exc)) from exc
+    from gcs_assign.mission import default_mission
+
+    return obtain_policies(default_mission())

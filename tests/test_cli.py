@@ -27,9 +27,10 @@ def test_console_script_help(script: str) -> None:
 def test_gcs_assign_lists_every_subcommand() -> None:
     res = _run(sys.executable, "-m", "gcs_assign", "--help")
     assert res.returncode == 0
-    for name in ("solve", "policy", "simulate", "run", "demo", "goals", "status", "review"):
+    names = {"solve", "policy", "simulate", "run", "demo", "goals", "status", "review", "key", "vehicle"}
+    for name in names:
         assert name in res.stdout
-    assert set(COMMANDS) == {"solve", "policy", "simulate", "run", "demo", "goals", "status", "review"}
+    assert set(COMMANDS) >= names  # other helpers add theirs (mission, ...)
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))

@@ -11,7 +11,7 @@ import pytest
 from test_control_server import TOKEN, FakeStation  # tests/ is on sys.path (rootdir-less test modules)
 
 from gcs_assign.cli import main
-from gcs_assign.control import ControlServer, write_runtime_file
+from gcs_assign.control import ControlServer, remove_runtime_file, write_runtime_file
 
 
 @pytest.fixture
@@ -52,8 +52,8 @@ def test_goals_list_table_and_json(server: ControlServer, capsys: pytest.Capture
     assert main(["goals", "list"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split() == ["goal", "region", "priority", "achieved", "assigned"]
-    assert lines[1].split() == ["1", "2", "high", "0", "UAV", "3"]
-    assert lines[3].split() == ["3", "5", "none", "1", "-"]
+    assert lines[1].split() == ["1", "2", "high", "no", "UAV", "3"]
+    assert lines[3].split() == ["3", "5", "none", "yes", "-"]
     assert main(["goals", "list", "--json", "--control", _hostport(server)]) == 0
     assert [g["id"] for g in json.loads(capsys.readouterr().out)] == [1, 2, 3]
 
@@ -74,7 +74,7 @@ def test_goals_set_wrong_or_missing_token(
     assert main(["goals", "set", "2", "high", "--token", "wrong"]) == 2
     err = _err(capsys)
     assert err.startswith("gcs-assign goals: error:") and "403" in err and "wrong token" in err
-    (state_dir / "control.json").unlink()
+    remove_runtime_file(state_dir, server.url)
     assert main(["goals", "set", "2", "high", "--control", _hostport(server)]) == 2
     assert "401" in _err(capsys)
     assert main(["goals", "set", "2", "high", "--control", _hostport(server), "--token", TOKEN]) == 0
@@ -84,7 +84,7 @@ def test_goals_set_wrong_or_missing_token(
 def test_goals_set_token_from_environment(
     server: ControlServer, station: FakeStation, state_dir: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    (state_dir / "control.json").unlink()
+    remove_runtime_file(state_dir, server.url)
     monkeypatch.setenv("GCS_ASSIGN_TOKEN", TOKEN)
     assert main(["goals", "set", "3", "low", "--control", _hostport(server)]) == 0
     assert station.set_calls == [(3, 1)]
@@ -106,10 +106,17 @@ def test_status_table_and_json(server: ControlServer, station: FakeStation, caps
     assert main(["status"]) == 0
     out = capsys.readouterr().out
     vehicle_block = out.split("\n\n")[0].splitlines()
-    assert vehicle_block[0] == "station sysid 254 compid 191  sim time 12.5 s  decision epoch 4"
+    assert vehicle_block[0] == (
+        "station sysid 254 compid 191  sim time 12.5 s  decision epoch 4  uploads ok 2, failed 1, retried 0"
+    )
+    assert vehicle_block[1].split() == [
+        "sysid", "soc", "range", "fault", "avail", "region", "mode", "assignment", "hb", "age"
+    ]  # fmt: skip
     rows = {line.split()[0]: line.split() for line in vehicle_block[2:]}
-    assert rows["3"][:7] == ["3", "0.81", "110", "1", "yes", "2", "goal"]
-    assert rows["7"][:7] == ["7", "-", "000", "10", "no", "0", "none"]  # NaN SOC shown as "-"
+    assert rows["3"] == ["3", "0.81", "110", "1", "yes", "2", "AUTO", "goal", "1", "0.4", "s"]
+    assert rows["7"] == ["7", "-", "000", "10", "no", "0", "-", "none", "-"]  # NaN SOC, no mode, inf age: "-"
+    goal_rows = {line.split()[0]: line.split() for line in out.split("\n\n")[1].splitlines()[1:]}
+    assert goal_rows["1"] == ["1", "2", "high", "no", "UAV", "3"] and goal_rows["3"] == ["3", "5", "none", "yes", "-"]
     assert "link: received 1234; rejected: unsigned 0, bad_signature 1, unknown_sysid 2, malformed 3" in out
     assert main(["status", "--json", "--control", _hostport(server)]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -120,7 +127,7 @@ def test_status_table_and_json(server: ControlServer, station: FakeStation, caps
 def test_no_station_running(state_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["status"]) == 2
     err = _err(capsys)
-    assert "no running station found" in err and "control.json" in err
+    assert "no running station found" in err and "control-HOST-PORT.json" in err
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

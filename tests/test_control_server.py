@@ -35,18 +35,20 @@ TOKEN = "test-token-123"
 
 
 class FakeStation:
-    """Thread-safe fake provider of the three callbacks, with switches to make them fail."""
+    """Thread-safe fake provider of the callbacks, with switches to make them fail. Its documents have the shape
+    the real station sends through `station_views` (test_newcomer_status.py checks that against a real Station)."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.goals = [
-            {"id": 1, "region": 2, "priority": "high", "value": 2, "achieved": 0, "assigned_to": 3},
-            {"id": 2, "region": 4, "priority": "low", "value": 1, "achieved": 0, "assigned_to": None},
-            {"id": 3, "region": 5, "priority": "none", "value": 0, "achieved": 1, "assigned_to": None},
+            {"id": 1, "priority": "high", "value": 2, "achieved": 0, "recurs_at": None, "region": 2, "assigned": [3]},
+            {"id": 2, "priority": "low", "value": 1, "achieved": 0, "recurs_at": None, "region": 4, "assigned": []},
+            {"id": 3, "priority": "none", "value": 0, "achieved": 1, "recurs_at": None, "region": 5, "assigned": []},
         ]
         self.fail_status: Exception | None = None
         self.fail_set: Exception | None = None
         self.set_calls: list[tuple[int, int]] = []
+        self.charged: list[int] = []
 
     def get_status(self) -> dict[str, Any]:
         if self.fail_status is not None:
@@ -54,8 +56,10 @@ class FakeStation:
         with self.lock:
             return {
                 "station": {"sysid": 254, "compid": 191},
-                "sim_time_s": 12.5,
-                "decision_epoch": 4,
+                "sim_time": 12.5,
+                "epoch": 4,
+                "assignment": [1, 0],
+                "uploads": {"ok": 2, "failed": 1, "retried": 0},
                 "goals": [dict(g) for g in self.goals],
                 "vehicles": {
                     "3": {
@@ -66,6 +70,9 @@ class FakeStation:
                         "region": 2,
                         "assignment": 1,
                         "last_heartbeat_age_s": 0.4,
+                        "preference": "goal1",
+                        "mode": "AUTO",
+                        "task": {"kind": "goal", "goal": 1},
                     },
                     "7": {
                         "soc": float("nan"),
@@ -75,6 +82,9 @@ class FakeStation:
                         "region": 0,
                         "assignment": 0,
                         "last_heartbeat_age_s": float("inf"),
+                        "preference": "serv",
+                        "mode": None,
+                        "task": None,
                     },
                 },
                 "link": {
@@ -95,6 +105,14 @@ class FakeStation:
             goal = self.goals[j - 1]
             goal["priority"], goal["value"] = PRIORITY_NAMES[priority], priority
             return dict(goal)
+
+    def mark_charged(self, sysid: int) -> dict[str, Any]:
+        """As Station.mark_charged: KeyError for a sysid that is not in the mission."""
+        if sysid not in (3, 7):
+            raise KeyError(f"no vehicle {sysid} in this mission")
+        with self.lock:
+            self.charged.append(sysid)
+        return {"sysid": sysid, "charged": True}
 
 
 @pytest.fixture
@@ -310,7 +328,7 @@ def test_token_for_reads_when_required(station: FakeStation) -> None:
     with srv:
         assert raw(srv, "GET", "/status")[0] == 401
         assert raw(srv, "GET", "/status", headers={"Authorization": f"Bearer {TOKEN}"})[0] == 200
-        assert ControlClient(srv.url, TOKEN).get_status()["decision_epoch"] == 4
+        assert ControlClient(srv.url, TOKEN).get_status()["epoch"] == 4
 
 
 def test_client_round_trip_and_errors(server: ControlServer) -> None:
@@ -381,21 +399,23 @@ def test_normalise_url() -> None:
 def test_runtime_file_round_trip_and_permissions(tmp_path: Path) -> None:
     folder = tmp_path / "state"
     path = write_runtime_file(folder, "http://127.0.0.1:5555", "tok")
+    assert path.name == "control-127.0.0.1-5555.json"
     assert stat.S_IMODE(path.stat().st_mode) == 0o600
     assert stat.S_IMODE(folder.stat().st_mode) == 0o700
     info = read_runtime_file(folder)
     assert info["url"] == "http://127.0.0.1:5555" and info["token"] == "tok" and info["pid"] == os.getpid()
-    write_runtime_file(folder, "http://127.0.0.1:6666", "tok2")  # replaced atomically, no temp files left
-    assert [p.name for p in folder.iterdir()] == ["control.json"]
-    remove_runtime_file(folder, "http://127.0.0.1:5555")  # names another station: kept
+    write_runtime_file(folder, "http://127.0.0.1:5555", "tok2")  # replaced atomically, no temp files left
+    assert [p.name for p in folder.iterdir()] == ["control-127.0.0.1-5555.json"]
     assert read_runtime_file(folder)["token"] == "tok2"
-    remove_runtime_file(folder, "http://127.0.0.1:6666")
+    remove_runtime_file(folder, "http://127.0.0.1:6666")  # another station's address: this file is kept
+    assert read_runtime_file(folder)["token"] == "tok2"
+    remove_runtime_file(folder, "http://127.0.0.1:5555")
     with pytest.raises(ControlError, match="no running station"):
         read_runtime_file(folder)
-    (folder / "control.json").write_text("{broken")
+    (folder / "control-127.0.0.1-1.json").write_text("{broken")
     with pytest.raises(ControlError, match="unreadable"):
         read_runtime_file(folder)
-    (folder / "control.json").write_text('{"url": 5}')
+    (folder / "control-127.0.0.1-1.json").write_text('{"url": 5}')
     with pytest.raises(ControlError, match="malformed"):
         read_runtime_file(folder)
 

@@ -33,9 +33,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=float, default=25.0, help="simulation speed-up of the mock fleet (default 25)")
     parser.add_argument("--rrd", metavar="PATH", help="Rerun recording path (default ./gcs-assign-demo-caseN.rrd)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
-    parser.add_argument("--policies", metavar="DIR", help="solved policy artifacts (default: solve, cached)")
-    parser.add_argument("--max-sim-s", type=float, default=2400.0, help="stop after this much simulated time")
-    parser.add_argument("--max-wall-s", type=float, default=110.0, help="stop after this much wall time")
+    parser.add_argument("--quiet", action="store_true", help="no live progress lines on stderr, only the summary")
+    parser.add_argument(
+        "--policies",
+        metavar="DIR",
+        help="solved policy artifacts (default: solve the mission's model, cached by model hash)",
+    )
+    parser.add_argument("--max-sim-s", type=float, default=2400.0, metavar="S",
+                        help="stop after S simulated seconds (the mock fleet's clock; default 2400)")  # fmt: skip
+    parser.add_argument("--max-wall-s", type=float, default=110.0, metavar="S",
+                        help="stop after S wall-clock (real) seconds (default 110)")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="seed of the mock fleet")
     parser.add_argument(
         "--scenario", metavar="FILE", help="mock fleet scenario (default: the mock's built-in case matching --case)"
@@ -86,14 +93,44 @@ def _station_args(args: argparse.Namespace, rrd: str) -> argparse.Namespace:
     )  # fmt: skip
 
 
-def summary_text(res: dict[str, Any], goal_rows: list[tuple[int, float, list[int], list[int]]]) -> str:
-    """The readable summary: assignment sequence, goal flags per decision epoch, uploads, time."""
+LEGEND = (
+    "legend: goals [g1, g2, ...] are the goals' priorities just before a decision (2 high, 1 low, 0 none: achieved\n"
+    "        or withdrawn); assignment [a1, a2] is the goal each UAV is given, UAV 1 first (0: no goal, it stays\n"
+    "        home or goes home to charge or for service). Every event (a goal achieved, a fault, a range or\n"
+    "        availability change, a vehicle back) triggers a decision; when it leaves every UAV on its task the\n"
+    "        same assignment repeats (the sequence line collapses those repeats)."
+)
+
+
+def decision_epochs(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per decision, from the station's decision events: epoch, sim_s, trigger, goals (the priorities
+    before that decision) and the assignment it made."""
+    return [
+        {
+            "epoch": ev.get("epoch"),
+            "sim_s": round(float(ev.get("sim") or 0.0), 3),
+            "trigger": ev.get("trigger"),
+            "goals": list(ev.get("goals") or []),
+            "assignment": list(ev.get("assignment") or []),
+        }
+        for ev in events
+        if ev.get("kind") == "decision"
+    ]
+
+
+def summary_text(res: dict[str, Any]) -> str:
+    """The readable summary: assignment sequence, each decision epoch (goals before -> assignment), a legend,
+    uploads, time."""
     lines = [
         f"case {res['case']} ({CASES[res['case']]}): all goals achieved: {res['all_goals_achieved']}",
         "assignment sequence: " + " -> ".join(str(a) for a in res["assignments"]),
-        "decision epochs (sim s, goals before -> assignment):",
+        "decision epochs (sim s, trigger, goals before -> assignment):",
     ]
-    lines += [f"  #{e:<3} t={t:7.1f}  goals {g}  assignment {a}" for e, t, g, a in goal_rows]
+    lines += [
+        f"  #{e['epoch']:<3} t={e['sim_s']:7.1f}  {e['trigger']!s:<18} goals {e['goals']}  assignment {e['assignment']}"
+        for e in res.get("epochs", [])
+    ]
+    lines.append(LEGEND)
     lines.append(f"uploads: {res['uploads']}  decisions: {res['decisions']}")
     lines.append(f"time: {res['sim_seconds']:.1f} s simulated, {res['wall_seconds']:.1f} s wall")
     lines.append(f"run log: {res['rrd']}  (gcs-assign review {res['rrd']})")
@@ -119,6 +156,11 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
                           duration_s=args.max_wall_s + 30)  # fmt: skip
         st = r.station
         st.started = st.clock()
+        if not getattr(args, "quiet", False):
+            from gcs_assign.console import ConsolePrinter
+
+            print(f"demo: case {args.case} ({CASES[args.case]}) at speed {args.speed:g}; progress:", file=sys.stderr)
+            st.listeners.append(ConsolePrinter(prefix="  "))
         try:
             finished_epoch: list[int] = []
 
@@ -150,6 +192,7 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
             "all_goals_achieved": st.all_goals_achieved(),
             "assignments": st.assignment_sequence(),
             "decisions": len(st.decisions),
+            "epochs": decision_epochs(st.events),
             "uploads": st.uploads["ok"],
             "rrd": str(Path(rrd).resolve()),
             "sim_seconds": round(st.sim_time, 3),
@@ -160,10 +203,9 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo and print the summary (or the JSON result)."""
-    res, st = execute(args)
-    rows = [(d.epoch, t, list(d.goals), list(d.assignment)) for d, t in zip(st.decisions, st.decision_sim, strict=True)]
+    res, _ = execute(args)
     if args.json:
         print(json.dumps(res))
     else:
-        print(summary_text(res, rows))
+        print(summary_text(res))
     return 0 if res["all_goals_achieved"] else 1

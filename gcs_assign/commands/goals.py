@@ -12,21 +12,32 @@ from gcs_assign.control import ControlError, parse_priority, resolve_client
 DESCRIPTION = "List or change goal priorities of a running station through its control API."
 
 
-def add_endpoint_options(parser: argparse.ArgumentParser) -> None:
-    """Options shared by `goals` and `status`: where the station's control API is and its token."""
+TOKEN_HELP_CHANGE = (
+    "the station's control API token, needed for this change (default: $GCS_ASSIGN_TOKEN, else the running "
+    "station's control file)"
+)
+TOKEN_HELP_READ = (
+    "the station's control API token: reads need it only when the API listens beyond loopback "
+    "(default: $GCS_ASSIGN_TOKEN, else the running station's control file)"
+)
+
+
+def add_endpoint_options(parser: argparse.ArgumentParser, *, changes: bool = False) -> None:
+    """Options shared by `goals`, `status` and `vehicle`: where the station's control API is and its token
+    (`changes`: the command changes the station, so the token is always needed)."""
     parser.add_argument(
         "--control",
         metavar="HOST:PORT",
-        help="the station's control API (default: the URL in the running station's control.json)",
+        help="the station's control API (default: the one running station's control-HOST-PORT.json)",
     )
     parser.add_argument(
         "--token",
-        help="bearer token for changes (default: $GCS_ASSIGN_TOKEN, else the running station's control.json)",
+        help=TOKEN_HELP_CHANGE if changes else TOKEN_HELP_READ,
     )
     parser.add_argument(
         "--state-dir",
         metavar="DIR",
-        help="where control.json is (default: $GCS_ASSIGN_STATE_DIR, "
+        help="where stations write control-HOST-PORT.json (default: $GCS_ASSIGN_STATE_DIR, "
         "$XDG_RUNTIME_DIR/gcs-assign or ~/.cache/gcs-assign)",
     )
     parser.add_argument("--timeout", type=float, default=5.0, metavar="S", help="request timeout in seconds")
@@ -42,19 +53,33 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p_set.add_argument("goal", type=int, metavar="J", help="goal number (1..k)")
     p_set.add_argument("priority", metavar="PRIORITY", help="none, low or high (or 0, 1, 2)")
     p_set.add_argument("--json", action="store_true", help="print the updated goal as JSON")
-    add_endpoint_options(p_set)
+    add_endpoint_options(p_set, changes=True)
+
+
+def _achieved(value: Any) -> str:
+    """The server sends how often a goal was achieved (recurring goals can be achieved again): yes/no, with the
+    count when more than once."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return "no" if value <= 0 else ("yes" if value == 1 else f"yes ({value}x)")
+    return "-"
+
+
+def _assigned(value: Any) -> str:
+    if isinstance(value, list):
+        return ", ".join(f"UAV {v}" for v in value) if value else "-"
+    return "-" if value is None else f"UAV {value}"
 
 
 def format_goals(goals: list[dict[str, Any]]) -> str:
-    """A small table of goals: id, region, priority, achieved, assigned UAV."""
-    lines = [f"{'goal':>4}  {'region':>6}  {'priority':<8}  {'achieved':<8}  assigned"]
+    """A small table of goals: id, region, priority, achieved (yes/no), assigned UAVs (as GET /goals sends)."""
+    lines = [f"{'goal':>4}  {'region':>6}  {'priority':<8}  {'achieved':<9}  assigned"]
     for g in goals:
-        assigned = g.get("assigned_to")
-        done = g.get("achieved")
-        done_text = ("yes" if done else "no") if isinstance(done, bool) or done is None else str(done)
+        region = g.get("region")
         lines.append(
-            f"{g.get('id', '?')!s:>4}  {g.get('region', '-')!s:>6}  {g.get('priority', '?')!s:<8}  "
-            f"{done_text:<8}  {'-' if assigned is None else f'UAV {assigned}'}"
+            f"{g.get('id', '?')!s:>4}  {'-' if region is None else region!s:>6}  {g.get('priority', '?')!s:<8}  "
+            f"{_achieved(g.get('achieved')):<9}  {_assigned(g.get('assigned'))}"
         )
     return "\n".join(lines)
 

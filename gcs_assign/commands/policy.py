@@ -6,12 +6,16 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from gcs_assign.cli import CommandError
 from gcs_assign.commands.solve import add_model_args, model_from_args
-from policies.artifacts import ArtifactError, load_policies
-from policies.config import ModelError
-from policies.export import LEVELS, ExportError, export_npz
+
+LEVELS = ("uav", "central")  # policies.export.LEVELS (not imported here: the parser must build fast)
+POLICIES_HELP = (
+    "solved policy artifacts (default: the cached solution of the built-in paper mission's model, solved and "
+    "cached on first use, as run, demo and simulate do)"
+)
 
 DESCRIPTION = "Inspect policy artifacts: `export` the explicit matrices, `query` one situation, `trends`."
 
@@ -26,27 +30,51 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "per action) of one level; with --policies also that artifact's values and policy.",
     )
     add_model_args(ex)
-    ex.add_argument("--level", choices=LEVELS, required=True)
-    ex.add_argument("--out", type=Path, required=True, metavar="FILE.npz")
-    ex.add_argument("--policies", type=Path, metavar="DIR", help="add values and policy of this solved artifact")
+    ex.add_argument(
+        "--level",
+        choices=LEVELS,
+        required=True,
+        help="which MDP: uav (level 1, the per-UAV bidding) or central (level 2, the assignment)",
+    )
+    ex.add_argument("--out", type=Path, required=True, metavar="FILE.npz", help="the .npz file to write")
+    ex.add_argument(
+        "--policies",
+        type=Path,
+        metavar="DIR",
+        help="also export the values and policy of this solved artifact (default: matrices only)",
+    )
     q = sub.add_parser(
         "query",
         help="answer one situation (JSON on stdin) with bids, preferences and the assignment",
         description='Reads {"goals": [...], "assignment": [...], "uavs": [{"fault", "range", "location", '
         '"commitment", "available"}, ...]} on stdin and prints the bids, preferences and assignment.',
     )
-    q.add_argument("--policies", type=Path, required=True, metavar="DIR")
+    q.add_argument("--policies", type=Path, metavar="DIR", help=POLICIES_HELP)
     t = sub.add_parser(
         "trends",
         help="derive the paper's Tables 4 and 5 from solved policies: conditions under which each choice is made",
         description="For each top preference (level 1) and each central assignment: the conditions on the state "
         "variables under which it is chosen, with counts and shares.",
     )
-    t.add_argument("--policies", type=Path, required=True, metavar="DIR")
+    t.add_argument("--policies", type=Path, metavar="DIR", help=POLICIES_HELP)
     t.add_argument("--json", action="store_true", help="print the trends as JSON")
 
 
+def load(policies_dir: Path | None) -> Any:
+    """The solved policies: `policies_dir`, else the cache of the default mission's model (solved if absent)."""
+    from gcs_assign.provision import ProvisionError, policies_or_cache
+
+    try:
+        return policies_or_cache(policies_dir)
+    except ProvisionError as exc:
+        raise CommandError(str(exc)) from None
+
+
 def _export(args: argparse.Namespace) -> int:
+    from policies.artifacts import ArtifactError
+    from policies.config import ModelError
+    from policies.export import ExportError, export_npz
+
     model = model_from_args(args)
     try:
         info = export_npz(model, args.level, args.out, args.policies)
@@ -60,10 +88,9 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _query(args: argparse.Namespace) -> int:
-    try:
-        pol = load_policies(args.policies)
-    except ArtifactError as exc:
-        raise CommandError(str(exc)) from None
+    from policies.config import ModelError
+
+    pol = load(args.policies)
     text = sys.stdin.read()
     try:
         situation = json.loads(text)
@@ -80,10 +107,7 @@ def _query(args: argparse.Namespace) -> int:
 def _trends(args: argparse.Namespace) -> int:
     from policies.trends import format_trends, trends
 
-    try:
-        pol = load_policies(args.policies)
-    except ArtifactError as exc:
-        raise CommandError(str(exc)) from None
+    pol = load(args.policies)
     d = trends(pol)
     print(json.dumps(d) if args.json else format_trends(d))
     return 0

@@ -7,7 +7,6 @@ import json
 from typing import Any
 
 from gcs_assign.cli import CommandError
-from gcs_assign.runlog import RunLogError, summarise
 
 DESCRIPTION = "Print a summary of a recorded run (.rrd): decisions, uploads, goals achieved, faults."
 
@@ -20,6 +19,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _t(value: Any) -> str:
     return "   -   " if value is None else f"{value:7.1f}"
+
+
+UNKNOWN_FAULT = 0  # what the station records while a vehicle's fault index is not yet known (valid: 1..18)
+
+
+def _fault(value: Any) -> str:
+    """A fault index as read back: 1..18 (Table 1 rows), or 'unknown' for the station's 0 / a missing value."""
+    if value is None or value == UNKNOWN_FAULT:
+        return "unknown (0: not yet estimated)"
+    return str(value)
+
+
+def _fault_change(f: dict[str, Any]) -> str:
+    if f.get("previous") is None:
+        return f"fault index {_fault(f.get('fault_index'))} at its first sample"
+    return f"fault index {_fault(f.get('previous'))} -> {_fault(f.get('fault_index'))}"
 
 
 def format_summary(path: str, s: dict[str, Any]) -> str:
@@ -50,10 +65,9 @@ def format_summary(path: str, s: dict[str, Any]) -> str:
     lines.append(f"\ngoals achieved ({len(achieved)}):")
     lines.extend(f"  goal {g['goal']} at t={_t(g.get('sim_time'))} s" for g in achieved)
     faults = s.get("faults", [])
-    lines.append(f"\nfault changes ({len(faults)}):")
+    lines.append(f"\nfault changes ({len(faults)}; fault index 1..18 as in Table 1, 1 = healthy):")
     lines.extend(
-        f"  t={_t(f.get('sim_time'))} s  UAV {f['sysid']}: fault index {f.get('previous') or '-'} -> {f['fault_index']}"
-        for f in faults
+        f"  t={_t(f.get('sim_time'))} s  UAV {f['sysid']}: {_fault_change(f)}" for f in faults
     )
     vehicles = s.get("vehicles", [])
     lines.append(f"\nvehicles ({len(vehicles)}):")
@@ -64,7 +78,7 @@ def format_summary(path: str, s: dict[str, Any]) -> str:
             + ("" if v.get("soc_min") is None else f" (min {v['soc_min']:.2f})")
         )
         lines.append(
-            f"  UAV {v['sysid']}: {v.get('samples')} samples, {soc}, fault {v.get('fault_index_last')}, "
+            f"  UAV {v['sysid']}: {v.get('samples')} samples, {soc}, fault {_fault(v.get('fault_index_last'))}, "
             f"{'available' if v.get('available_last') else 'unavailable'}, {v.get('distance_m', 0.0):.0f} m flown"
         )
     return "\n".join(lines)
@@ -72,6 +86,8 @@ def format_summary(path: str, s: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Read the recording back and print its summary; a missing or corrupt file is a one-line error."""
+    from gcs_assign.runlog import RunLogError, summarise  # rerun is slow to import: only when reviewing
+
     try:
         summary = summarise(args.rrd)
     except RunLogError as exc:

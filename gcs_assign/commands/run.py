@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.util
+import os
 import signal
+import socket
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,12 +30,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--connect",
         required=True,
+        action="append",
         metavar="URL",
-        help="MAVLink link as pymavlink takes it: udpin:0.0.0.0:14550, tcp:HOST:PORT, /dev/ttyUSB0,57600",
+        help="MAVLink link as pymavlink takes it: udpin:0.0.0.0:14550, udpout:HOST:PORT, tcp:HOST:PORT, "
+        "tcpin:0.0.0.0:5760, or a serial port /dev/ttyUSB0,57600 (serial needs pyserial: "
+        "pip install 'gcs-assign[serial]'); repeat --connect for several links",
     )
     add_station_arguments(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="stop after S wall seconds (default: run until Ctrl-C / SIGTERM)")  # fmt: skip
+                        help="stop after S wall-clock (real) seconds, whatever the vehicles' clock says "
+                             "(default: run until Ctrl-C / SIGTERM)")  # fmt: skip
+    parser.add_argument("--quiet", action="store_true",
+                        help="no live console lines (decisions, goals, failed uploads, vehicles lost/back); "
+                             "warnings and errors still print")  # fmt: skip
 
 
 def add_station_arguments(parser: argparse.ArgumentParser) -> None:
@@ -82,25 +92,129 @@ def _host_port(spec: str) -> tuple[str, int]:
     host, sep, port = spec.rpartition(":")
     if not sep or not port.isdigit() or not host:
         raise CommandError(f"--control: expected HOST:PORT, got {spec!r}")
-    return host, int(port)
+    if int(port) > 65535:
+        raise CommandError(f"--control {spec}: port {port} is out of range (0..65535)")
+    return host.strip("[]"), int(port)
+
+
+_NET_SCHEMES = {"udpin": 0, "udp": 0, "udpout": 1, "udpbcast": 1, "tcp": 1, "tcpin": 0}  # lowest usable port
+
+
+def check_connect_url(url: str) -> None:
+    """A one-line CommandError for a --connect URL that cannot work (bad port, bad baud, no pyserial), before any
+    socket is opened or policy loaded."""
+    text = url.strip()
+    scheme, sep, rest = text.partition(":")
+    if text.startswith("/") or text.upper().startswith("COM"):
+        device, _, baud = text.partition(",")
+        if baud and (not baud.isdigit() or int(baud) <= 0):
+            raise CommandError(f"--connect {url}: bad serial baud {baud!r} (e.g. /dev/ttyUSB0,57600)")
+        if importlib.util.find_spec("serial") is None:
+            raise CommandError(f"--connect {url}: serial links need pyserial: pip install 'gcs-assign[serial]'")
+        if text.startswith("/") and not os.path.exists(device):
+            raise CommandError(f"--connect {url}: no such device {device}")
+        return
+    if not sep:
+        raise CommandError(f"--connect {url}: expected udpin:HOST:PORT, udpout:, tcp:, tcpin: or a serial device")
+    if scheme not in _NET_SCHEMES:
+        if scheme and rest.isdigit():  # pymavlink takes a bare HOST:PORT as UDP input
+            scheme, rest = "udpin", text
+        else:
+            raise CommandError(f"--connect {url}: unknown link type {scheme!r} (udpin:, udpout:, tcp:, tcpin:, serial)")
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit():
+        raise CommandError(f"--connect {url}: expected {scheme}:HOST:PORT")
+    if not _NET_SCHEMES[scheme] <= int(port) <= 65535:
+        raise CommandError(f"--connect {url}: port {port} is out of range ({_NET_SCHEMES[scheme]}..65535)")
+    if scheme in ("udpout", "udpbcast", "tcp") and not host:
+        raise CommandError(f"--connect {url}: {scheme} needs a host to send to ({scheme}:HOST:{port})")
+
+
+def check_writable(path: str, option: str) -> None:
+    """A one-line CommandError unless `path` can be written (tried for real; a new file is removed again)."""
+    target = Path(path)
+    if target.is_dir():
+        raise CommandError(f"{option} {path}: is a directory, not a file")
+    if not target.parent.is_dir():
+        raise CommandError(f"{option} {path}: directory {target.parent} does not exist")
+    existed = target.exists()
+    try:
+        with open(target, "ab"):
+            pass
+    except OSError as exc:
+        raise CommandError(f"{option} {path}: cannot write ({exc.strerror or exc})") from None
+    if not existed:
+        with contextlib.suppress(OSError):
+            target.unlink()
+
+
+def _check_state_dir(folder: Path) -> None:
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        probe = folder / f".probe.{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise CommandError(
+            f"cannot write the control file in {folder} ({exc.strerror or exc}): set GCS_ASSIGN_STATE_DIR to a "
+            "writable directory, or --control off"
+        ) from None
+
+
+def _check_control_address(spec: str) -> tuple[str, int]:
+    host, port = _host_port(spec)
+    if port:  # a fixed port: find out now if it is taken, not after the policies are loaded
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        try:
+            with socket.socket(family, socket.SOCK_STREAM) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                probe.bind((host, port))
+        except OSError as exc:
+            raise CommandError(f"--control {spec}: cannot listen there ({exc.strerror or exc})") from None
+    return host, port
+
+
+def preflight(args: argparse.Namespace, urls: Sequence[str]) -> None:
+    """Every cheap check of the arguments, before any slow work (policy loading or solving): link URLs, output
+    files, the control address and its runtime-file directory. Each failure is one line (exit 2)."""
+    if not 1 <= args.sysid <= 255 or not 0 <= args.compid <= 255:
+        raise CommandError("--sysid must be 1..255 and --compid 0..255")
+    if getattr(args, "require_signing", False) and not getattr(args, "signing_key", None):
+        raise CommandError("--require-signing needs --signing-key FILE")
+    for url in urls:
+        check_connect_url(url)
+    if getattr(args, "rrd", None):
+        check_writable(args.rrd, "--rrd")
+    if getattr(args, "journal", None):
+        check_writable(args.journal, "--journal")
+    if args.control != "off":
+        from gcs_assign.control import default_state_dir
+
+        _check_control_address(args.control)
+        _check_state_dir(default_state_dir())
 
 
 @contextlib.contextmanager
 def open_station(
-    args: argparse.Namespace, connect: str, *, meta: dict[str, Any] | None = None, policy: Any | None = None
+    args: argparse.Namespace,
+    connect: str | Sequence[str],
+    *,
+    meta: dict[str, Any] | None = None,
+    policy: Any | None = None,
 ) -> Iterator[Running]:
-    """Build the station from CLI arguments; closes link, log, journal and control server on exit."""
+    """Build the station from CLI arguments; closes link, log, journal and control server on exit. Cheap checks and
+    the link come first, so that a bad port or an unwritable output is reported before policies are loaded."""
     from gcs_assign.journal import Journal, JournalError
     from gcs_assign.mavlink.link import Link, LinkError
     from gcs_assign.mission import MissionError, default_mission, load_mission
     from gcs_assign.provision import ProvisionError, obtain_policies
     from gcs_assign.station import Station
 
-    if not 1 <= args.sysid <= 255 or not 0 <= args.compid <= 255:
-        raise CommandError("--sysid must be 1..255 and --compid 0..255")
+    urls = [connect] if isinstance(connect, str) else list(connect)
+    if not urls:
+        raise CommandError("--connect: give at least one link URL")
+    preflight(args, urls)
     signing = None
-    if getattr(args, "require_signing", False) and not getattr(args, "signing_key", None):
-        raise CommandError("--require-signing needs --signing-key FILE")
     if getattr(args, "signing_key", None):
         from gcs_assign.mavlink.signing import SigningConfig, SigningError, load_key
 
@@ -114,16 +228,21 @@ def open_station(
         raise CommandError(str(exc)) from exc
     except OSError as exc:
         raise CommandError(f"{args.mission}: {exc.strerror or exc}") from exc
-    if policy is None:  # a caller (tools/evaluate.py) may pass any object with the decide.PolicyLookup methods
-        try:
-            policy = obtain_policies(mission, args.policies)
-        except ProvisionError as exc:
-            raise CommandError(str(exc)) from exc
     with contextlib.ExitStack() as stack:
+        target: str | list[str] = urls[0] if len(urls) == 1 else urls  # Link takes one URL or a list
         try:
-            link = stack.enter_context(Link(connect, sysid=args.sysid, compid=args.compid, signing=signing))
+            link = stack.enter_context(Link(target, sysid=args.sysid, compid=args.compid, signing=signing))
         except LinkError as exc:
-            raise CommandError(f"--connect {connect}: {exc}") from exc
+            raise CommandError(f"--connect {' '.join(urls)}: {exc}") from exc
+        except (AttributeError, TypeError) as exc:
+            if len(urls) > 1:  # a Link that takes only one URL
+                raise CommandError(f"--connect: this build links to one URL at a time ({exc})") from exc
+            raise
+        if policy is None:  # a caller (tools/evaluate.py) may pass any object with the decide.PolicyLookup methods
+            try:
+                policy = obtain_policies(mission, args.policies)
+            except ProvisionError as exc:
+                raise CommandError(str(exc)) from exc
         runlog = None
         if args.rrd or args.rerun_connect:
             from gcs_assign.runlog import RunLog, RunLogError
@@ -157,17 +276,16 @@ def open_station(
         control = None
         state_dir = None
         if args.control != "off":
-            from gcs_assign.control import ControlServer, default_state_dir, remove_runtime_file, write_runtime_file
+            from gcs_assign.control import (
+                ControlServer,
+                default_state_dir,
+                remove_runtime_file,
+                station_views,
+                write_runtime_file,
+            )
 
             host, port = _host_port(args.control)
-            control = ControlServer(
-                host,
-                port,
-                token=args.token,
-                get_status=station.status,
-                get_goals=station.goal_list,
-                set_goal=station.set_goal,
-            )
+            control = ControlServer(host, port, token=args.token, **station_views(station))
             try:
                 control.start()
             except OSError as exc:
@@ -175,26 +293,54 @@ def open_station(
             stack.callback(control.stop)
             state_dir = default_state_dir()
             try:
-                write_runtime_file(state_dir, control.url, control.token)
+                write_runtime_file(
+                    state_dir, control.url, control.token, warn=lambda m: print(f"gcs-assign: warning: {m}",
+                                                                                file=sys.stderr)
+                )  # fmt: skip
                 stack.callback(remove_runtime_file, state_dir, control.url)
-            except OSError:
-                state_dir = None
+            except OSError as exc:
+                raise CommandError(f"cannot write the control file in {state_dir}: {exc.strerror or exc}") from exc
         yield Running(station, link, runlog, journal, control, state_dir)
 
 
+def heard_sysids(station: Any) -> list[int]:
+    """The mission vehicles whose HEARTBEAT the station has received."""
+    return sorted(s.sysid for s in station.vehicles.values() if s.est.last_heartbeat_wall is not None)
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the station until Ctrl-C, SIGTERM or --duration."""
+    """Run the station until Ctrl-C, SIGTERM or --duration, printing live console lines unless --quiet."""
+    from gcs_assign.console import ConsolePrinter, SilenceWatch
+
     stop = threading.Event()
     with contextlib.suppress(ValueError):  # not in the main thread (tests): no signal handlers
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with open_station(args, args.connect) as r:
-        print(f"gcs-assign: station sysid {args.sysid} on {args.connect}", file=sys.stderr)
+    urls = list(args.connect)
+    with open_station(args, urls) as r:
+        print(f"gcs-assign: station sysid {args.sysid} on {' and '.join(urls)}", file=sys.stderr)
         if r.control is not None:
             print(f"gcs-assign: control API {r.control.url}", file=sys.stderr)
-        t_end = None if args.duration is None else time.monotonic() + args.duration
-        with contextlib.suppress(KeyboardInterrupt):
-            r.station.run(until=lambda: stop.is_set() or (t_end is not None and time.monotonic() >= t_end))
         st = r.station
+        if not getattr(args, "quiet", False):
+            st.listeners.append(ConsolePrinter())
+        t_end = None if args.duration is None else time.monotonic() + args.duration
+        watch = SilenceWatch(
+            urls,
+            time.monotonic(),
+            details=lambda: {**st.link.stats(), "sysids": list(st.sysids)},
+        )
+        next_check = [0.0]
+
+        def until() -> bool:
+            now = time.monotonic()
+            if now >= next_check[0]:
+                next_check[0] = now + 0.5
+                for line in watch.check(now, int(st.link.stats().get("bytes_in", 0)), heard_sysids(st)):
+                    print(line, file=sys.stderr, flush=True)
+            return stop.is_set() or (t_end is not None and now >= t_end)
+
+        with contextlib.suppress(KeyboardInterrupt):
+            st.run(until=until)
         print(
             f"gcs-assign: stopped after {len(st.decisions)} decisions, {st.uploads['ok']} uploads; "
             f"goals {list(st.goals.priorities)}",

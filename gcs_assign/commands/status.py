@@ -34,34 +34,50 @@ def _assignment(value: Any) -> str:
     return str(value)
 
 
+def _vehicle_key(key: Any) -> int:
+    return int(key) if str(key).isdigit() else 10**9
+
+
 def format_status(status: dict[str, Any]) -> str:
-    """Human-readable status: a vehicle table, the goals table and the link counters."""
+    """Human-readable status as GET /status sends it: a header, the vehicle table (with flight mode and the
+    vehicle's state phrase when the station sends one), the goals table and the link counters."""
     out = []
     head = []
     station = status.get("station")
     if isinstance(station, dict):
         head.append("station " + " ".join(f"{k} {v}" for k, v in station.items()))
-    if isinstance(status.get("sim_time_s"), int | float):
-        head.append(f"sim time {status['sim_time_s']:.1f} s")
-    if "decision_epoch" in status:
-        head.append(f"decision epoch {status['decision_epoch']}")
+    if isinstance(status.get("sim_time"), int | float):
+        head.append(f"sim time {_num(status['sim_time'], '.1f')} s")
+    if "epoch" in status:
+        head.append(f"decision epoch {status['epoch']}")
+    uploads = status.get("uploads")
+    if isinstance(uploads, dict):
+        head.append("uploads " + ", ".join(f"{k} {v}" for k, v in uploads.items()))
     if head:
         out.append("  ".join(head))
     vehicles = status.get("vehicles") or {}
+    with_state = any(isinstance(v, dict) and "state" in v for v in vehicles.values())
     out.append(
-        f"{'sysid':>5}  {'soc':>5}  {'range':<8}  {'fault':>5}  {'avail':<5}  {'region':>6}  "
-        f"{'assignment':<10}  {'hb age':>7}"
+        f"{'sysid':>5}  {'soc':>5}  {'range':<8}  {'fault':>5}  {'avail':<5}  {'region':>6}  {'mode':<10}  "
+        f"{'assignment':<10}  {'hb age':>7}" + ("  state" if with_state else "")
     )
-    for key in sorted(vehicles, key=lambda k: int(k) if str(k).isdigit() else 10**9):
+    for key in sorted(vehicles, key=_vehicle_key):
         v = vehicles[key] if isinstance(vehicles[key], dict) else {}
         flags = v.get("range_flags")
         flags_text = "".join(str(int(bool(f))) for f in flags) if isinstance(flags, list) else "-"
         age = _num(v.get("last_heartbeat_age_s"), ".1f")
-        out.append(
-            f"{key!s:>5}  {_num(v.get('soc'), '.2f'):>5}  {flags_text:<8}  {v.get('fault_index', '-')!s:>5}  "
-            f"{'yes' if v.get('available') else 'no':<5}  {v.get('region', '-')!s:>6}  "
-            f"{_assignment(v.get('assignment')):<10}  {age + ' s' if age != '-' else '-':>7}"
+        fault = v.get("fault_index")
+        region = v.get("region")
+        row = (
+            f"{key!s:>5}  {_num(v.get('soc'), '.2f'):>5}  {flags_text:<8}  {'-' if fault is None else fault!s:>5}  "
+            f"{'yes' if v.get('available') else 'no':<5}  {'-' if region is None else region!s:>6}  "
+            f"{v.get('mode') or '-'!s:<10}  {_assignment(v.get('assignment')):<10}  "
+            f"{age + ' s' if age != '-' else '-':>7}"
         )
+        if with_state:
+            state = v.get("state")
+            row += f"  {state if state else '-'}"
+        out.append(row)
     if not vehicles:
         out.append("  (no vehicles heard yet)")
     goals = status.get("goals")
@@ -73,7 +89,8 @@ def format_status(status: dict[str, Any]) -> str:
         rejected = link.get("rejected") if isinstance(link.get("rejected"), dict) else {}
         parts = ", ".join(f"{k} {v}" for k, v in rejected.items())
         out.append("")
-        out.append(f"link: received {link.get('received', '-')}; rejected: {parts or '-'}")
+        alarm = "  ALARM: a sysid was claimed from a second address" if link.get("alarm") else ""
+        out.append(f"link: received {link.get('received', '-')}; rejected: {parts or '-'}{alarm}")
     return "\n".join(out)
 
 
