@@ -310,6 +310,7 @@ def heard_sysids(station: Any) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the station until Ctrl-C, SIGTERM or --duration, printing live console lines unless --quiet."""
+    from gcs_assign import console
     from gcs_assign.console import ConsolePrinter, SilenceWatch
 
     stop = threading.Event()
@@ -327,6 +328,7 @@ def run(args: argparse.Namespace) -> int:
         watch = SilenceWatch(
             urls,
             time.monotonic(),
+            window_s=console.SILENCE_WARN_S,
             details=lambda: {**st.link.stats(), "sysids": list(st.sysids)},
         )
         next_check = [0.0]
