@@ -40,7 +40,8 @@ def format_event(ev: dict[str, Any]) -> str | None:
     if kind == "vehicle_back":
         return f"{_t(ev)} UAV {ev.get('sysid')} back (available)"
     if kind == "fault":
-        return f"{_t(ev)} UAV {ev.get('sysid')}: fault index {ev.get('before')} -> {ev.get('after')}"
+        before, after = (("unknown" if x is None else x) for x in (ev.get("before"), ev.get("after")))
+        return f"{_t(ev)} UAV {ev.get('sysid')}: fault index {before} -> {after}"
     if ev.get("level") in ("WARN", "ERROR"):
         return f"{_t(ev)} {ev.get('level')}: {ev.get('text')}"
     return None

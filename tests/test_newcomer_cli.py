@@ -13,7 +13,7 @@ import pytest
 
 from gcs_assign import provision
 from gcs_assign.cli import build_parser, main
-from gcs_assign.commands.demo import LEGEND, decision_epochs, summary_text
+from gcs_assign.commands.demo import LEGEND, decision_epochs, short_trigger, summary_text
 from gcs_assign.mavlink.signing import load_key
 
 
@@ -133,3 +133,12 @@ def test_demo_epochs_and_legend() -> None:
     assert LEGEND in text
     assert "2 high, 1 low, 0 none" in LEGEND and "UAV 1 first" in LEGEND and "same assignment repeats" in LEGEND
     json.dumps(res)  # the --json document stays plain JSON
+
+
+def test_long_triggers_are_shortened_in_the_table_only() -> None:
+    long = "start,uav2:fault,uav2:range,uav2:available,uav2:region,uav1:fault"
+    assert short_trigger(long) == "start +5"
+    assert short_trigger("goal1:achieved") == "goal1:achieved"
+    assert short_trigger("a,b,c") == "a,b,c"
+    epochs = decision_epochs([_decision_event(1, 1.0, [2], [1]) | {"trigger": long}])
+    assert epochs[0]["trigger"] == long  # the JSON keeps every cause

@@ -36,8 +36,8 @@ def _args(case: int, rrd: str, **kw: object) -> argparse.Namespace:
 
 def _run(case: int, tmp_path, **kw):
     res, st = execute(_args(case, str(tmp_path / f"case{case}.rrd"), **kw))
-    assert set(res) == {"case", "all_goals_achieved", "assignments", "decisions", "uploads", "rrd", "sim_seconds",
-                        "wall_seconds"}  # fmt: skip
+    assert set(res) == {"case", "all_goals_achieved", "assignments", "decisions", "epochs", "uploads", "rrd",
+                        "sim_seconds", "wall_seconds"}  # fmt: skip
     return res, st
 
 
@@ -46,9 +46,20 @@ def _goal_tasks(st, index: int) -> list[int]:
     return [n for n, d in enumerate(st.decisions) if d.assignment[index] > 0 and d.uavs[index].available]
 
 
-def test_case1_normal_all_goals_and_rrd(tmp_path, policies_cache) -> None:
+def test_case1_normal_all_goals_and_rrd(tmp_path, policies_cache, capsys) -> None:
     res, st = _run(1, tmp_path)
     assert res["all_goals_achieved"], res
+    # one epoch per decision: the goals before it (as the policy saw them) and the assignment the station made
+    assert [e["epoch"] for e in res["epochs"]] == [d.epoch for d in st.decisions]
+    assert [e["goals"] for e in res["epochs"]] == [list(d.goals) for d in st.decisions]
+    assert [e["assignment"] for e in res["epochs"]] == [
+        [a if u.available else 0 for a, u in zip(d.assignment, d.uavs, strict=True)] for d in st.decisions
+    ]
+    assert [e["sim_s"] for e in res["epochs"]] == sorted(e["sim_s"] for e in res["epochs"])
+    # live progress on stderr: every decision and every goal achieved, as it happened
+    err = capsys.readouterr().err
+    assert sum(" decision " in line for line in err.splitlines()) == res["decisions"]
+    assert all(f"goal {j} achieved" in err for j in (1, 2, 3))
     assert res["assignments"][-1] == [0, 0]
     first = res["assignments"][0]
     assert sorted(first) in ([1, 2], [2, 3], [1, 3]) and 0 not in first  # both healthy UAVs get distinct goals

@@ -97,8 +97,8 @@ LEGEND = (
     "legend: goals [g1, g2, ...] are the goals' priorities just before a decision (2 high, 1 low, 0 none: achieved\n"
     "        or withdrawn); assignment [a1, a2] is the goal each UAV is given, UAV 1 first (0: no goal, it stays\n"
     "        home or goes home to charge or for service). Every event (a goal achieved, a fault, a range or\n"
-    "        availability change, a vehicle back) triggers a decision; when it leaves every UAV on its task the\n"
-    "        same assignment repeats (the sequence line collapses those repeats)."
+    "        availability change, a UAV entering another region) triggers a decision; when it leaves every UAV\n"
+    "        on its task the same assignment repeats (the sequence line collapses those repeats)."
 )
 
 
@@ -118,6 +118,18 @@ def decision_epochs(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     ]
 
 
+def short_trigger(trigger: Any, width: int = 18) -> str:
+    """A decision's trigger list for a table cell: the first causes, then how many more."""
+    parts = str(trigger).split(",")
+    shown = parts[0]
+    for n, part in enumerate(parts[1:], start=1):
+        rest = len(parts) - n
+        if len(f"{shown},{part}") + len(f" +{rest - 1}") > width:
+            return f"{shown} +{rest}"
+        shown = f"{shown},{part}"
+    return shown
+
+
 def summary_text(res: dict[str, Any]) -> str:
     """The readable summary: assignment sequence, each decision epoch (goals before -> assignment), a legend,
     uploads, time."""
@@ -127,7 +139,8 @@ def summary_text(res: dict[str, Any]) -> str:
         "decision epochs (sim s, trigger, goals before -> assignment):",
     ]
     lines += [
-        f"  #{e['epoch']:<3} t={e['sim_s']:7.1f}  {e['trigger']!s:<18} goals {e['goals']}  assignment {e['assignment']}"
+        f"  #{e['epoch']:<3} t={e['sim_s']:7.1f}  {short_trigger(e['trigger']):<18} goals {e['goals']}  "
+        f"assignment {e['assignment']}"
         for e in res.get("epochs", [])
     ]
     lines.append(LEGEND)
