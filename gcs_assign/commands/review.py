@@ -66,9 +66,7 @@ def format_summary(path: str, s: dict[str, Any]) -> str:
     lines.extend(f"  goal {g['goal']} at t={_t(g.get('sim_time'))} s" for g in achieved)
     faults = s.get("faults", [])
     lines.append(f"\nfault changes ({len(faults)}; fault index 1..18 as in Table 1, 1 = healthy):")
-    lines.extend(
-        f"  t={_t(f.get('sim_time'))} s  UAV {f['sysid']}: {_fault_change(f)}" for f in faults
-    )
+    lines.extend(f"  t={_t(f.get('sim_time'))} s  UAV {f['sysid']}: {_fault_change(f)}" for f in faults)
     vehicles = s.get("vehicles", [])
     lines.append(f"\nvehicles ({len(vehicles)}):")
     for v in vehicles:
