@@ -47,7 +47,7 @@ def _goal_tasks(st, index: int) -> list[int]:
 
 
 def test_case1_normal_all_goals_and_rrd(tmp_path, policies_cache, capsys) -> None:
-    res, st = _run(1, tmp_path)
+    res, st = _run(1, tmp_path, quiet=False)  # as `gcs-assign demo` without --quiet
     assert res["all_goals_achieved"], res
     # one epoch per decision: the goals before it (as the policy saw them) and the assignment the station made
     assert [e["epoch"] for e in res["epochs"]] == [d.epoch for d in st.decisions]

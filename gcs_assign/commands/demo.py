@@ -169,7 +169,7 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
                           duration_s=args.max_wall_s + 30)  # fmt: skip
         st = r.station
         st.started = st.clock()
-        if not getattr(args, "quiet", False):
+        if not getattr(args, "quiet", True):  # the CLI says; a tool's own Namespace gets no progress lines
             from gcs_assign.console import ConsolePrinter
 
             print(f"demo: case {args.case} ({CASES[args.case]}) at speed {args.speed:g}; progress:", file=sys.stderr)
