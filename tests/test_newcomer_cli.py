@@ -57,7 +57,7 @@ def test_top_level_help_has_examples(capsys: pytest.CaptureFixture[str]) -> None
 def test_duration_serial_and_token_help_say_what_they_are() -> None:
     run = _sub("gcs-assign run")
     assert "wall-clock" in _option(run, "--duration").help
-    assert "gcs-assign[serial]" in _option(run, "--connect").help
+    assert "serial extra" in _option(run, "--connect").help and "pip install 'gcs-assign[serial]'" in run.epilog
     assert isinstance(_option(run, "--connect"), argparse._AppendAction)  # repeatable
     assert "simulated" in _option(_sub("gcs-assign demo"), "--max-sim-s").help
     assert "wall-clock" in _option(_sub("gcs-assign demo"), "--max-wall-s").help

@@ -18,11 +18,18 @@ from typing import Any
 
 from gcs_assign.cli import CommandError
 
-DESCRIPTION = (
-    "Run the base station beside a GCS on a MAVLink link: it turns each vehicle's telemetry into the paper's "
-    "state variables, looks up the bids and the central policy, and uploads search missions (or sends a "
-    "vehicle home to charge or for service) whenever the state changes."
-)
+DESCRIPTION = """\
+Run the base station beside a GCS on a MAVLink link: it turns each vehicle's telemetry into the paper's
+state variables, looks up the bids and the central policy, and uploads search missions (or sends a vehicle
+home to charge or for service) whenever the state changes. One console line per decision, goal change,
+failed upload and vehicle lost/back (--quiet: none)."""
+EPILOG = """\
+examples:
+  gcs-assign run --connect udpin:0.0.0.0:14550 --mission my-mission.toml --policies policies/ --rrd run.rrd
+  gcs-assign run --connect tcp:127.0.0.1:5760 --connect udpin:0.0.0.0:14550 --signing-key fleet.key
+
+serial links (--connect /dev/ttyUSB0,57600) need pyserial: pip install 'gcs-assign[serial]'
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -33,9 +40,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="URL",
         help="MAVLink link as pymavlink takes it: udpin:0.0.0.0:14550, udpout:HOST:PORT, tcp:HOST:PORT, "
-        "tcpin:0.0.0.0:5760, or a serial port /dev/ttyUSB0,57600 (serial needs pyserial: "
-        "pip install 'gcs-assign[serial]'); repeat --connect for several links",
+        "tcpin:0.0.0.0:5760, or a serial port /dev/ttyUSB0,57600 (needs the serial extra, below); "
+        "repeat --connect for several links",
     )
+    parser.epilog = EPILOG
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     add_station_arguments(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S wall-clock (real) seconds, whatever the vehicles' clock says "
@@ -61,7 +70,9 @@ def add_station_arguments(parser: argparse.ArgumentParser) -> None:
         default="127.0.0.1:0",
         help="operator HTTP API address (default 127.0.0.1, ephemeral port); 'off' disables it",
     )
-    parser.add_argument("--token", help="control API token (default: generated, written to the runtime file)")
+    parser.add_argument(
+        "--token", help="control API token (default: generated, written to this station's control file)"
+    )
     parser.add_argument("--journal", metavar="FILE", help="crash-safe journal (SQLite); restart resumes from it")
     parser.add_argument(
         "--signing-key",
