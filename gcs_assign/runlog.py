@@ -220,6 +220,9 @@ class RunLog:
         self._centroids: dict[int, tuple[LatLon, tuple[float, float]]] = {}
         self._sysids: list[int] = []
         self._rec: rr.RecordingStream | None = None
+        # When set, the sim time is read from here at every log call (the station's vehicle clock), so that a row
+        # logged before the caller's next set_time (the first decision) still gets its true time.
+        self.sim_clock: Callable[[], float] | None = None
         self.errors = 0  # log calls that failed (bad arguments); reported through `logging`, never raised
         if self.path is None and rerun_connect is None:
             return
@@ -265,6 +268,11 @@ class RunLog:
         rec = self._rec
         if rec is None or self._closed:
             return None
+        if self.sim_clock is not None:
+            with contextlib.suppress(Exception):  # a failing clock keeps the last time; logging never raises
+                now = float(self.sim_clock())
+                if math.isfinite(now):
+                    self._sim_s = now
         rec.set_time(TIMELINE_SIM, duration=self._sim_s)
         rec.set_time(TIMELINE_DECISION, sequence=self._epoch)
         return rec

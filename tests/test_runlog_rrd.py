@@ -394,3 +394,16 @@ def test_bad_arguments_never_raise_and_are_counted(tmp_path: Path) -> None:
         log.log_upload(1, 1, 5, "ok", 0)
         assert log.errors == 2
     assert [u["n_items"] for u in summarise(path)["uploads"]] == [5]
+
+
+def test_sim_clock_stamps_rows_logged_before_set_time(tmp_path: Path) -> None:
+    path = tmp_path / "clock.rrd"
+    now = [12.5]
+    with RunLog(path) as log:
+        log.sim_clock = lambda: now[0]
+        log.log_decision(1, "start", {}, (1,))  # no set_time before it: the clock gives the time
+        now[0] = float("nan")  # a clock without a time yet keeps the last one
+        log.log_decision(2, "goal1:achieved", {}, (0,))
+        log.sim_clock = lambda: 1 / 0  # a failing clock never raises out of a log call
+        log.log_decision(3, "x", {}, (0,))
+    assert [d["sim_time"] for d in summarise(path)["decisions"]] == [12.5, 12.5, 12.5]

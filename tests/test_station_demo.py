@@ -68,6 +68,8 @@ def test_case1_normal_all_goals_and_rrd(tmp_path, policies_cache, capsys) -> Non
     # the recording read back holds every decision, upload and achievement the station made
     s = summarise(res["rrd"])
     assert len(s["decisions"]) == res["decisions"]
+    # each decision is recorded at the vehicles' time it was made (the first one too, not at 0)
+    assert [d["sim_time"] for d in s["decisions"]] == pytest.approx([e["sim_s"] for e in res["epochs"]], abs=0.01)
     assert [tuple(d["assignment"]) for d in s["decisions"]] == [
         tuple(a if u.available else 0 for a, u in zip(d.assignment, d.uavs, strict=True)) for d in st.decisions
     ]

@@ -284,6 +284,8 @@ def open_station(
             station = Station(mission, policy, link, runlog=runlog, journal=journal)
         except ValueError as exc:
             raise CommandError(str(exc)) from exc
+        if runlog is not None:
+            runlog.sim_clock = lambda: station.sim_time  # rows logged inside a decision get the vehicles' time
         control = None
         state_dir = None
         if args.control != "off":
