@@ -258,13 +258,16 @@ def read_runtime_file(directory: str | Path, url: str | None = None) -> dict[str
 
 
 def remove_runtime_file(directory: str | Path, url: str | None = None) -> None:
-    """Remove the station's runtime file at shutdown (only if it still names `url`, when given)."""
+    """Remove the station's runtime file at shutdown (with `url`: only if it still names `url` and this process)."""
     folder = Path(directory)
     paths = [folder / runtime_file_name(url)] if url is not None else find_runtime_files(folder)
     for path in paths:
         with contextlib.suppress(OSError, ValueError, AttributeError):
-            if url is not None and json.loads(path.read_text(encoding="utf-8")).get("url") != url:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            if url is not None and data.get("url") != url:
                 continue
+            if url is not None and data.get("pid") not in (None, os.getpid()):
+                continue  # another station took this address's file over (and warned): it is theirs now
             path.unlink()
 
 

@@ -19,6 +19,7 @@ from gcs_assign.commands.review import format_summary
 from gcs_assign.control import (
     ControlServer,
     read_runtime_file,
+    remove_runtime_file,
     runtime_file_name,
     station_views,
     validate_status,
@@ -199,6 +200,9 @@ def test_a_live_holder_of_the_control_file_is_warned_about(state_dir: Path) -> N
         assert len(warnings) == 1 and f"pid {holder.pid}" in warnings[0] and str(path) in warnings[0]
         write_runtime_file(state_dir, url, "again", warn=warnings.append)  # our own file: no warning
         assert len(warnings) == 1
+        path.write_text(json.dumps({"url": url, "token": "theirs", "pid": holder.pid}))  # taken over again
+        remove_runtime_file(state_dir, url)  # our shutdown leaves the new holder's file alone
+        assert read_runtime_file(state_dir, url)["token"] == "theirs"
     finally:
         holder.kill()
         holder.wait(timeout=10)
