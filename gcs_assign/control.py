@@ -177,12 +177,24 @@ def _pid_alive(pid: Any) -> bool:
     return True
 
 
+def _prune_stale(folder: Path, keep: Path) -> None:
+    """Remove the runtime files of stations that died without cleaning up (killed: their pid is gone), so that
+    ephemeral-port files do not pile up and clients are not sent to dead addresses."""
+    for path in folder.glob(f"{RUNTIME_PREFIX}*.json"):
+        if path == keep:
+            continue
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            pid = json.loads(path.read_text(encoding="utf-8")).get("pid")
+            if isinstance(pid, int) and not isinstance(pid, bool) and not _pid_alive(pid):
+                path.unlink()
+
+
 def write_runtime_file(
     directory: str | Path, url: str, token: str, *, warn: Callable[[str], None] | None = None
 ) -> Path:
     """Atomically write this station's runtime file ({url, token, pid}, mode 0600, named by `runtime_file_name`)
     in `directory` (made 0700); return its path. If another live process holds that file, say so through `warn`
-    (default: the log) and take it over."""
+    (default: the log) and take it over. Files of stations whose process is gone are removed."""
     folder = Path(directory)
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     target = folder / runtime_file_name(url)
@@ -194,6 +206,7 @@ def write_runtime_file(
                 f"{target} is held by another live process (pid {pid}, {held.get('url')}): taking it over; "
                 "`gcs-assign status` now reaches this station"
             )
+    _prune_stale(folder, keep=target)
     tmp = folder / f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}"
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     try:

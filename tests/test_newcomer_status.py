@@ -228,3 +228,15 @@ def test_review_names_an_unknown_fault_index() -> None:
     assert "UAV 2: fault index unknown (0: not yet estimated) -> 10" in text
     assert "UAV 2: fault index 10 -> 1" in text
     assert "- ->" not in text and "1..18" in text
+
+
+def test_files_of_dead_stations_are_pruned(state_dir: Path) -> None:
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait(timeout=30)
+    state_dir.mkdir(parents=True)
+    stale = state_dir / runtime_file_name("http://127.0.0.1:40001")  # a station killed with -9
+    stale.write_text(json.dumps({"url": "http://127.0.0.1:40001", "token": "t", "pid": dead.pid}))
+    odd = state_dir / "control-127.0.0.1-40002.json"  # unreadable: not ours to judge, kept
+    odd.write_text("{broken")
+    mine = write_runtime_file(state_dir, "http://127.0.0.1:40003", "tok")
+    assert sorted(p.name for p in state_dir.iterdir()) == sorted([odd.name, mine.name])
