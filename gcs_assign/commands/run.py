@@ -215,16 +215,17 @@ def open_station(
 ) -> Iterator[Running]:
     """Build the station from CLI arguments; closes link, log, journal and control server on exit. Cheap checks and
     the link come first, so that a bad port or an unwritable output is reported before policies are loaded."""
+    urls = [connect] if isinstance(connect, str) else list(connect)
+    if not urls:
+        raise CommandError("--connect: give at least one link URL")
+    preflight(args, urls)  # before the imports below too: pymavlink and filterpy take seconds on a busy machine
+
     from gcs_assign.journal import Journal, JournalError
     from gcs_assign.mavlink.link import Link, LinkError
     from gcs_assign.mission import MissionError, default_mission, load_mission
     from gcs_assign.provision import ProvisionError, obtain_policies
     from gcs_assign.station import Station
 
-    urls = [connect] if isinstance(connect, str) else list(connect)
-    if not urls:
-        raise CommandError("--connect: give at least one link URL")
-    preflight(args, urls)
     signing = None
     if getattr(args, "signing_key", None):
         from gcs_assign.mavlink.signing import SigningConfig, SigningError, load_key
