@@ -220,3 +220,21 @@ def test_console_printer_survives_a_closed_stream() -> None:
     stream.close()
     printer(_decision())  # a closed console must not stop the station
     assert printer.lines == 1
+
+
+def test_bad_port_is_reported_before_the_heavy_imports(tmp_path: Path) -> None:
+    # In a fresh process: the station's own imports (filterpy, pymavlink) take seconds on a busy machine.
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from gcs_assign.cli import main\n"
+        "rc = main(['run', '--connect', 'udpin:0.0.0.0:99999'])\n"
+        "print(rc, 'gcs_assign.station' in sys.modules, 'filterpy' in sys.modules, 'pymavlink' in sys.modules)\n"
+    )
+    env = dict(os.environ, GCS_ASSIGN_STATE_DIR=str(tmp_path / "state"))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert proc.stdout.split() == ["2", "False", "False", "False"], proc.stdout + proc.stderr
+    assert "port 99999 is out of range" in proc.stderr
