@@ -165,8 +165,11 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
         extra += ["--signing-key", str(args.signing_key)] + (["--require-signing"] if args.require_signing else [])
     meta = {"case": args.case, "speed": args.speed}
     with open_station(sargs, f"udpin:127.0.0.1:{port}", meta=meta, policy=policy) as r:
-        mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, extra,
-                          duration_s=args.max_wall_s + 30)  # fmt: skip
+        # The demo stops the mock itself; --duration only bounds an orphaned mock. It is given as simulated
+        # seconds large enough for both of the demo's bounds, so it is long enough whether sitl-mock counts it in
+        # simulated or in wall seconds.
+        bound_s = max(args.max_sim_s, args.max_wall_s * args.speed) + 60.0
+        mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, extra, duration_s=bound_s)
         st = r.station
         st.started = st.clock()
         if not getattr(args, "quiet", True):  # the CLI says; a tool's own Namespace gets no progress lines
