@@ -7,6 +7,7 @@ import functools
 import json
 import logging
 import math
+import os
 import socket
 import threading
 import uuid
@@ -18,9 +19,17 @@ from typing import Any, Self, TypeVar
 from urllib.parse import urlsplit
 
 import pyarrow as pa
-import rerun as rr
-import rerun.blueprint as rrb
-from rerun.chunk import RrdReader
+
+# Rerun's Rust logger reads RUST_LOG once, when rerun is first imported. Two of its warnings duplicate what this
+# module reports itself as one clean line: the dropped in-memory buffer of a stream whose file sink could not be
+# opened, and a truncated .rrd read up to its last complete message (`summarise` says "complete": false).
+# A user's own RUST_LOG wins.
+RERUN_LOG_DEFAULT = "warn,re_sdk::log_sink=error,re_log_encoding=error"
+os.environ.setdefault("RUST_LOG", RERUN_LOG_DEFAULT)
+
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+from rerun.chunk import RrdReader  # noqa: E402
 
 __all__ = [
     "HEALTHY_FAULT_INDEX",
@@ -29,6 +38,7 @@ __all__ = [
     "LatLon",
     "RunLog",
     "RunLogError",
+    "check_writable",
     "default_blueprint",
     "summarise",
 ]
@@ -112,6 +122,24 @@ def _one(value: Any, kind: pa.DataType) -> pa.Array:
     return pa.array([value], type=kind)
 
 
+def check_writable(path: str | Path) -> None:
+    """Raise RunLogError (one line) unless a recording can be written at `path`; leaves no file behind."""
+    target = Path(path)
+    if target.is_dir():
+        raise RunLogError(f"{target}: is a directory, not a file")
+    if not target.parent.is_dir():
+        raise RunLogError(f"{target}: directory {target.parent} does not exist")
+    existed = target.exists()
+    try:
+        with open(target, "ab"):
+            pass
+    except OSError as exc:
+        raise RunLogError(f"{target}: cannot write recording ({exc.strerror or exc})") from None
+    if not existed:
+        with contextlib.suppress(OSError):
+            target.unlink()
+
+
 def _probe_viewer(url: str, timeout_s: float = 1.0) -> None:
     """Raise RunLogError unless something accepts TCP connections at the gRPC URL's host:port."""
     parts = urlsplit(url)
@@ -192,13 +220,15 @@ class RunLog:
         self._centroids: dict[int, tuple[LatLon, tuple[float, float]]] = {}
         self._sysids: list[int] = []
         self._rec: rr.RecordingStream | None = None
+        # When set, the sim time is read from here at every log call (the station's vehicle clock), so that a row
+        # logged before the caller's next set_time (the first decision) still gets its true time.
+        self.sim_clock: Callable[[], float] | None = None
         self.errors = 0  # log calls that failed (bad arguments); reported through `logging`, never raised
         if self.path is None and rerun_connect is None:
             return
         sinks: list[Any] = []
         if self.path is not None:
-            if not self.path.parent.is_dir():
-                raise RunLogError(f"{self.path}: directory {self.path.parent} does not exist")
+            check_writable(self.path)  # before any Rerun object exists: nothing buffered, nothing to drop
             try:
                 sinks.append(rr.FileSink(str(self.path)))
             except (RuntimeError, OSError) as exc:
@@ -238,6 +268,11 @@ class RunLog:
         rec = self._rec
         if rec is None or self._closed:
             return None
+        if self.sim_clock is not None:
+            with contextlib.suppress(Exception):  # a failing clock keeps the last time; logging never raises
+                now = float(self.sim_clock())
+                if math.isfinite(now):
+                    self._sim_s = now
         rec.set_time(TIMELINE_SIM, duration=self._sim_s)
         rec.set_time(TIMELINE_DECISION, sequence=self._epoch)
         return rec

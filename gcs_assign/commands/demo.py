@@ -33,9 +33,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=float, default=25.0, help="simulation speed-up of the mock fleet (default 25)")
     parser.add_argument("--rrd", metavar="PATH", help="Rerun recording path (default ./gcs-assign-demo-caseN.rrd)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
-    parser.add_argument("--policies", metavar="DIR", help="solved policy artifacts (default: solve, cached)")
-    parser.add_argument("--max-sim-s", type=float, default=2400.0, help="stop after this much simulated time")
-    parser.add_argument("--max-wall-s", type=float, default=110.0, help="stop after this much wall time")
+    parser.add_argument("--quiet", action="store_true", help="no live progress lines on stderr, only the summary")
+    parser.add_argument(
+        "--policies",
+        metavar="DIR",
+        help="solved policy artifacts (default: solve the mission's model, cached by model hash)",
+    )
+    parser.add_argument("--max-sim-s", type=float, default=2400.0, metavar="S",
+                        help="stop after S simulated seconds (the mock fleet's clock; default 2400)")  # fmt: skip
+    parser.add_argument("--max-wall-s", type=float, default=110.0, metavar="S",
+                        help="stop after S wall-clock (real) seconds (default 110)")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="seed of the mock fleet")
     parser.add_argument(
         "--scenario", metavar="FILE", help="mock fleet scenario (default: the mock's built-in case matching --case)"
@@ -86,14 +93,57 @@ def _station_args(args: argparse.Namespace, rrd: str) -> argparse.Namespace:
     )  # fmt: skip
 
 
-def summary_text(res: dict[str, Any], goal_rows: list[tuple[int, float, list[int], list[int]]]) -> str:
-    """The readable summary: assignment sequence, goal flags per decision epoch, uploads, time."""
+LEGEND = (
+    "legend: goals [g1, g2, ...] are the goals' priorities just before a decision (2 high, 1 low, 0 none: achieved\n"
+    "        or withdrawn); assignment [a1, a2] is the goal each UAV is given, UAV 1 first (0: no goal, it stays\n"
+    "        home or goes home to charge or for service). Every event (a goal achieved, a fault, a range or\n"
+    "        availability change, a UAV entering another region) triggers a decision; when it leaves every UAV\n"
+    "        on its task the same assignment repeats (the sequence line collapses those repeats)."
+)
+
+
+def decision_epochs(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per decision, from the station's decision events: epoch, sim_s, trigger, goals (the priorities
+    before that decision) and the assignment it made."""
+    return [
+        {
+            "epoch": ev.get("epoch"),
+            "sim_s": round(float(ev.get("sim") or 0.0), 3),
+            "trigger": ev.get("trigger"),
+            "goals": list(ev.get("goals") or []),
+            "assignment": list(ev.get("assignment") or []),
+        }
+        for ev in events
+        if ev.get("kind") == "decision"
+    ]
+
+
+def short_trigger(trigger: Any, width: int = 18) -> str:
+    """A decision's trigger list for a table cell: the first causes, then how many more."""
+    parts = str(trigger).split(",")
+    shown = parts[0]
+    for n, part in enumerate(parts[1:], start=1):
+        rest = len(parts) - n
+        if len(f"{shown},{part}") + len(f" +{rest - 1}") > width:
+            return f"{shown} +{rest}"
+        shown = f"{shown},{part}"
+    return shown
+
+
+def summary_text(res: dict[str, Any]) -> str:
+    """The readable summary: assignment sequence, each decision epoch (goals before -> assignment), a legend,
+    uploads, time."""
     lines = [
         f"case {res['case']} ({CASES[res['case']]}): all goals achieved: {res['all_goals_achieved']}",
         "assignment sequence: " + " -> ".join(str(a) for a in res["assignments"]),
-        "decision epochs (sim s, goals before -> assignment):",
+        "decision epochs (sim s, trigger, goals before -> assignment):",
     ]
-    lines += [f"  #{e:<3} t={t:7.1f}  goals {g}  assignment {a}" for e, t, g, a in goal_rows]
+    lines += [
+        f"  #{e['epoch']:<3} t={e['sim_s']:7.1f}  {short_trigger(e['trigger']):<18} goals {e['goals']}  "
+        f"assignment {e['assignment']}"
+        for e in res.get("epochs", [])
+    ]
+    lines.append(LEGEND)
     lines.append(f"uploads: {res['uploads']}  decisions: {res['decisions']}")
     lines.append(f"time: {res['sim_seconds']:.1f} s simulated, {res['wall_seconds']:.1f} s wall")
     lines.append(f"run log: {res['rrd']}  (gcs-assign review {res['rrd']})")
@@ -115,10 +165,18 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
         extra += ["--signing-key", str(args.signing_key)] + (["--require-signing"] if args.require_signing else [])
     meta = {"case": args.case, "speed": args.speed}
     with open_station(sargs, f"udpin:127.0.0.1:{port}", meta=meta, policy=policy) as r:
-        mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, extra,
-                          duration_s=args.max_wall_s + 30)  # fmt: skip
+        # The demo stops the mock itself; --duration only bounds an orphaned mock. It is given as simulated
+        # seconds large enough for both of the demo's bounds, so it is long enough whether sitl-mock counts it in
+        # simulated or in wall seconds.
+        bound_s = max(args.max_sim_s, args.max_wall_s * args.speed) + 60.0
+        mock = start_mock(args.case, port, args.speed, args.seed, args.scenario, extra, duration_s=bound_s)
         st = r.station
         st.started = st.clock()
+        if not getattr(args, "quiet", True):  # the CLI says; a tool's own Namespace gets no progress lines
+            from gcs_assign.console import ConsolePrinter
+
+            print(f"demo: case {args.case} ({CASES[args.case]}) at speed {args.speed:g}; progress:", file=sys.stderr)
+            st.listeners.append(ConsolePrinter(prefix="  "))
         try:
             finished_epoch: list[int] = []
 
@@ -150,6 +208,7 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
             "all_goals_achieved": st.all_goals_achieved(),
             "assignments": st.assignment_sequence(),
             "decisions": len(st.decisions),
+            "epochs": decision_epochs(st.events),
             "uploads": st.uploads["ok"],
             "rrd": str(Path(rrd).resolve()),
             "sim_seconds": round(st.sim_time, 3),
@@ -160,10 +219,9 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo and print the summary (or the JSON result)."""
-    res, st = execute(args)
-    rows = [(d.epoch, t, list(d.goals), list(d.assignment)) for d, t in zip(st.decisions, st.decision_sim, strict=True)]
+    res, _ = execute(args)
     if args.json:
         print(json.dumps(res))
     else:
-        print(summary_text(res, rows))
+        print(summary_text(res))
     return 0 if res["all_goals_achieved"] else 1
