@@ -62,11 +62,11 @@ def _free_port(kind: int = socket.SOCK_DGRAM) -> int:
 @pytest.mark.parametrize(
     ("url", "words"),
     [
-        ("udpin:0.0.0.0:99999", "port must be 0-65535"),
-        ("tcp:127.0.0.1:0", "port must be 1-65535"),
-        ("udpout:127.0.0.1:70000", "port must be 1-65535"),
-        ("tcp:127.0.0.1", "expected host:port"),
-        ("carrier-pigeon", "unsupported connection URL"),
+        ("udpin:0.0.0.0:99999", "port 99999 is out of range (0..65535)"),
+        ("tcp:127.0.0.1:0", "port 0 is out of range (1..65535)"),
+        ("udpout:127.0.0.1:70000", "port 70000 is out of range (1..65535)"),
+        ("tcp:127.0.0.1", "expected tcp:HOST:PORT"),
+        ("carrier-pigeon", "unknown link type"),
         ("", "empty"),
     ],
 )
@@ -78,7 +78,7 @@ def test_bad_urls_are_one_line_errors(url: str, words: str) -> None:
 
 def test_every_url_is_checked_before_any_is_opened() -> None:
     port = _free_port()
-    with pytest.raises(LinkError, match="port must be"):
+    with pytest.raises(LinkError, match="out of range"):
         Link([f"udpin:127.0.0.1:{port}", "udpin:0.0.0.0:99999"])
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", port))  # the first URL was never bound

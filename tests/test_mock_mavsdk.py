@@ -106,7 +106,8 @@ def test_mavsdk_peer_on_second_out() -> None:
     gcs = Gcs()
     port = free_port()
     try:
-        with Fleet(n=N, outs=[gcs.url, f"udpout:127.0.0.1:{port}"], speed=10.0) as fleet, gcs.background():
+        with Fleet(n=N, outs=[gcs.url, f"udpout:127.0.0.1:{port}"], speed=10.0,
+                   streams="always", ready_s=0.0) as fleet, gcs.background():
             res = asyncio.run(asyncio.wait_for(ground_station(port, fleet), 60))
             time.sleep(0.3)
             v2 = fleet.vehicle(2)

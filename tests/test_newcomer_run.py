@@ -105,7 +105,7 @@ def test_good_arguments_do_reach_the_policies(no_slow_work: list[Any]) -> None:
     assert len(no_slow_work) == 1
 
 
-def test_several_connect_urls_go_to_the_link_as_a_list(
+def test_connect_urls_go_to_the_link_as_a_list(
     no_slow_work: list[Any], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     seen: list[Any] = []
@@ -117,7 +117,7 @@ def test_several_connect_urls_go_to_the_link_as_a_list(
     monkeypatch.setattr(link_module, "Link", fake_link)
     assert main(["run", "--connect", "udpin:127.0.0.1:0", "--connect", "tcp:127.0.0.1:5760", "--duration", "0"]) == 2
     assert main(["run", "--connect", "udpin:127.0.0.1:0", "--duration", "0"]) == 2
-    assert seen == [["udpin:127.0.0.1:0", "tcp:127.0.0.1:5760"], "udpin:127.0.0.1:0"]
+    assert seen == [["udpin:127.0.0.1:0", "tcp:127.0.0.1:5760"], ["udpin:127.0.0.1:0"]]
     assert "stand-in link" in capsys.readouterr().err
     assert no_slow_work == []  # the link is opened before the policies
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.util
 import os
 import signal
 import socket
@@ -108,37 +107,15 @@ def _host_port(spec: str) -> tuple[str, int]:
     return host.strip("[]"), int(port)
 
 
-_NET_SCHEMES = {"udpin": 0, "udp": 0, "udpout": 1, "udpbcast": 1, "tcp": 1, "tcpin": 0}  # lowest usable port
-
-
 def check_connect_url(url: str) -> None:
     """A one-line CommandError for a --connect URL that cannot work (bad port, bad baud, no pyserial), before any
-    socket is opened or policy loaded."""
-    text = url.strip()
-    scheme, sep, rest = text.partition(":")
-    if text.startswith("/") or text.upper().startswith("COM"):
-        device, _, baud = text.partition(",")
-        if baud and (not baud.isdigit() or int(baud) <= 0):
-            raise CommandError(f"--connect {url}: bad serial baud {baud!r} (e.g. /dev/ttyUSB0,57600)")
-        if importlib.util.find_spec("serial") is None:
-            raise CommandError(f"--connect {url}: serial links need pyserial: pip install 'gcs-assign[serial]'")
-        if text.startswith("/") and not os.path.exists(device):
-            raise CommandError(f"--connect {url}: no such device {device}")
-        return
-    if not sep:
-        raise CommandError(f"--connect {url}: expected udpin:HOST:PORT, udpout:, tcp:, tcpin: or a serial device")
-    if scheme not in _NET_SCHEMES:
-        if scheme and rest.isdigit():  # pymavlink takes a bare HOST:PORT as UDP input
-            scheme, rest = "udpin", text
-        else:
-            raise CommandError(f"--connect {url}: unknown link type {scheme!r} (udpin:, udpout:, tcp:, tcpin:, serial)")
-    host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit():
-        raise CommandError(f"--connect {url}: expected {scheme}:HOST:PORT")
-    if not _NET_SCHEMES[scheme] <= int(port) <= 65535:
-        raise CommandError(f"--connect {url}: port {port} is out of range ({_NET_SCHEMES[scheme]}..65535)")
-    if scheme in ("udpout", "udpbcast", "tcp") and not host:
-        raise CommandError(f"--connect {url}: {scheme} needs a host to send to ({scheme}:HOST:{port})")
+    socket is opened or policy loaded (gcs_assign.mavlink.urls: no pymavlink import)."""
+    from gcs_assign.mavlink.urls import LinkError, check_url
+
+    try:
+        check_url(url)
+    except LinkError as exc:
+        raise CommandError(f"--connect {exc}") from exc
 
 
 def check_writable(path: str, option: str) -> None:
@@ -241,15 +218,13 @@ def open_station(
     except OSError as exc:
         raise CommandError(f"{args.mission}: {exc.strerror or exc}") from exc
     with contextlib.ExitStack() as stack:
-        target: str | list[str] = urls[0] if len(urls) == 1 else urls  # Link takes one URL or a list
-        try:
-            link = stack.enter_context(Link(target, sysid=args.sysid, compid=args.compid, signing=signing))
+        try:  # a pinned address silent past the mission's link-loss timeout gives way to a new one (docs/link.md)
+            link = stack.enter_context(
+                Link(urls, sysid=args.sysid, compid=args.compid, signing=signing,
+                     repin_after_s=mission.link.heartbeat_timeout_s)
+            )  # fmt: skip
         except LinkError as exc:
             raise CommandError(f"--connect {' '.join(urls)}: {exc}") from exc
-        except (AttributeError, TypeError) as exc:
-            if len(urls) > 1:  # a Link that takes only one URL
-                raise CommandError(f"--connect: this build links to one URL at a time ({exc})") from exc
-            raise
         if policy is None:  # a caller (tools/evaluate.py) may pass any object with the decide.PolicyLookup methods
             try:
                 policy = obtain_policies(mission, args.policies)

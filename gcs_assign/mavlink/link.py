@@ -35,6 +35,7 @@ from gcs_assign.mavlink.signing import (
     SigningConfig,
     Verifier,
 )
+from gcs_assign.mavlink.urls import LinkError, check_url, host_port, is_serial
 from gcs_assign.telemetry import slot_constructor
 
 
@@ -88,10 +89,6 @@ REJECT_KEYS = (
     "unknown_msgid",
     "filtered",
 )
-
-
-class LinkError(Exception):
-    """The link could not be opened (bad URL, port in use, missing serial support)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -553,42 +550,6 @@ class TcpServerTransport:
         self.listener.close()
 
 
-_LISTEN = ("udpin:", "udp:", "tcpin:")  # schemes that bind a local port (0: any free port)
-_SCHEMES = ("udpin:", "udpout:", "udpbcast:", "udp:", "tcpin:", "tcp:")
-
-
-def _host_port(spec: str, url: str, *, listen: bool = False) -> tuple[str, int]:
-    host, sep, port = spec.rpartition(":")
-    if not sep or not port.isdigit():
-        raise LinkError(f"bad connection URL {url!r}: expected host:port")
-    num = int(port)
-    lo = 0 if listen else 1
-    if not lo <= num <= 65535:
-        raise LinkError(f"bad connection URL {url!r}: port must be {lo}-65535, got {num}")
-    return host or "0.0.0.0", num
-
-
-def check_url(url: str) -> str:
-    """Validate a connection URL without opening anything (scheme, host:port, port range, serial baud); returns it
-    stripped, or raises a one-line LinkError. Bare host:port means udpin, as in pymavlink."""
-    url = url.strip() if isinstance(url, str) else url
-    if not isinstance(url, str) or not url:
-        raise LinkError(f"bad connection URL {url!r}: empty")
-    for scheme in _SCHEMES:
-        if url.startswith(scheme):
-            _host_port(url[len(scheme) :], url, listen=scheme in _LISTEN)
-            return url
-    if url.startswith("/") or url.upper().startswith("COM"):
-        _device, _, baud = url.partition(",")
-        if baud and not baud.isdigit():
-            raise LinkError(f"bad serial baud in {url!r}")
-        return url
-    if url.count(":") == 1:  # pymavlink treats bare host:port as UDP input
-        _host_port(url, url, listen=True)
-        return url
-    raise LinkError(f"unsupported connection URL {url!r} (udpin:, udpout:, tcp:, tcpin:, /dev/ttyX[,baud])")
-
-
 def open_transport(url: str, sysid: int = DEFAULT_SYSID, compid: int = DEFAULT_COMPID) -> Transport:
     """Open a transport from a pymavlink-style URL: udpin:/udp:/udpout:/udpbcast:host:port, tcp:, tcpin:, serial."""
     url = check_url(url)
@@ -599,16 +560,16 @@ def open_transport(url: str, sysid: int = DEFAULT_SYSID, compid: int = DEFAULT_C
             )
             return UdpTransport(conn)
         if url.startswith("tcp:"):
-            host, port = _host_port(url[4:], url)
+            host, port = host_port(url[4:], url)
             try:
                 host = socket.gethostbyname(host)
             except OSError as exc:
                 raise LinkError(f"cannot open {url!r}: cannot resolve {host}: {exc}") from exc
             return TcpClientTransport(host, port)
         if url.startswith("tcpin:"):
-            host, port = _host_port(url[6:], url, listen=True)
+            host, port = host_port(url[6:], url, listen=True)
             return TcpServerTransport(host, port)
-        if url.startswith("/") or url.upper().startswith("COM"):
+        if is_serial(url):
             device, _, baud = url.partition(",")
             conn = mavutil.mavlink_connection(
                 device,
