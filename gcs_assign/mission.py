@@ -19,6 +19,18 @@ from gcs_assign.estimation.faults import MAV_STATE_NAMES, FaultConfigError, Faul
 from gcs_assign.geo import LocalFrame, distance_to_polygon, point_in_polygon, polygon_area
 
 PRIORITY_VALUES: dict[str, int] = {"none": 0, "low": 1, "high": 2}
+DEFAULT_CAMERA_COMPID = 100  # MAV_COMP_ID_CAMERA
+# [streams]: message -> rate in Hz the station asks each vehicle for (docs/estimation.md). HEARTBEAT comes anyway.
+DEFAULT_STREAM_RATES: dict[str, float] = {
+    "SYS_STATUS": 2.0,
+    "BATTERY_STATUS": 1.0,
+    "GLOBAL_POSITION_INT": 4.0,
+    "GPS_RAW_INT": 1.0,
+    "EKF_STATUS_REPORT": 1.0,
+    "MISSION_CURRENT": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
+}
+STREAM_MESSAGES: tuple[str, ...] = (*DEFAULT_STREAM_RATES, "ATTITUDE", "VFR_HUD", "HOME_POSITION", "STATUSTEXT")
 DEFAULT_UNAVAILABLE_STATES: tuple[str, ...] = ("BOOT", "CALIBRATING", "POWEROFF", "FLIGHT_TERMINATION")
 Point = tuple[float, float]
 
@@ -145,6 +157,11 @@ class Vehicle:
     spacing_m: float
     climb_rate_mps: float = 2.5
     descent_rate_mps: float = 1.5
+    # The payload camera's MAVLink compid, or None for a vehicle without one (`camera = "none"`): its fault index
+    # then comes from the autopilot's health alone. camera_declared is False when the file did not say, and the
+    # [faults] table's camera_compids are watched as before.
+    camera: int | None = DEFAULT_CAMERA_COMPID
+    camera_declared: bool = False
 
     @property
     def p_uav_w(self) -> float:
@@ -180,6 +197,15 @@ class LinkConfig:
 
 
 @dataclass(frozen=True)
+class StreamConfig:
+    """What the station asks each vehicle to send: message name -> Hz; when to ask again (docs/estimation.md)."""
+
+    rates: tuple[tuple[str, float], ...] = tuple(DEFAULT_STREAM_RATES.items())
+    stale_after_s: float = 5.0  # a requested message silent this long while heartbeats go on: ask again
+    request: bool = True  # false: never ask (a hub such as MAVProxy already does)
+
+
+@dataclass(frozen=True)
 class Mission:
     """A validated mission. Goals are sorted by id, regions by id, vehicles in file order."""
 
@@ -192,6 +218,7 @@ class Mission:
     model: ModelRef
     link: LinkConfig
     faults: FaultMap
+    streams: StreamConfig = field(default_factory=StreamConfig)
 
     @property
     def k(self) -> int:
@@ -380,7 +407,7 @@ def _parse_bytes(data: bytes, file: str, base_dir: Path | None) -> Mission:
     top = ctx.table(
         doc,
         "",
-        {"name", "area", "base", "goals", "vehicles", "vehicle_defaults", "model", "link", "faults"},
+        {"name", "area", "base", "goals", "vehicles", "vehicle_defaults", "model", "link", "faults", "streams"},
         {"area", "base", "goals", "vehicles", "model"},
     )
     name = ctx.str_(top.get("name", Path(file).stem), "name")
@@ -394,7 +421,28 @@ def _parse_bytes(data: bytes, file: str, base_dir: Path | None) -> Mission:
         faults = FaultMap.from_table(top.get("faults", {}))
     except FaultConfigError as exc:
         raise ctx.err(f"faults.{exc.field}", exc.why, exc.value) from None
-    return Mission(name, file, area, base, goals, vehicles, model, link, faults)
+    streams = _parse_streams(ctx, top.get("streams", {}))
+    return Mission(name, file, area, base, goals, vehicles, model, link, faults, streams)
+
+
+def _parse_streams(ctx: _Ctx, raw: Any) -> StreamConfig:
+    t = ctx.table(raw, "streams", {*STREAM_MESSAGES, "stale_after_s", "request"})
+    rates = dict(DEFAULT_STREAM_RATES)
+    for key, v in t.items():
+        if key in ("stale_after_s", "request"):
+            continue
+        rates[key] = ctx.num(v, f"streams.{key}", 0.0, 50.0)  # 0: do not ask for it
+    stale = ctx.num(t.get("stale_after_s", 5.0), "streams.stale_after_s", 0.0, 3600.0, lo_incl=False)
+    request = ctx.bool_(t.get("request", True), "streams.request")
+    return StreamConfig(tuple((k, r) for k, r in rates.items() if r > 0), stale, request)
+
+
+def _camera(ctx: _Ctx, v: Any, path: str) -> int | None:
+    if v == "none":
+        return None
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
+        raise ctx.err(path, 'must be "none" or a MAVLink camera compid 1..255', v)
+    return v
 
 
 def _parse_area(ctx: _Ctx, raw: Any) -> Area:
@@ -549,9 +597,14 @@ def _parse_goals(ctx: _Ctx, raw: Any, area: Area) -> tuple[Goal, ...]:
 
 
 def _parse_vehicles(ctx: _Ctx, raw: Any, defaults_raw: Any) -> tuple[Vehicle, ...]:
-    allowed = set(_VEHICLE_FIELDS)
+    allowed = set(_VEHICLE_FIELDS) | {"camera"}
     defaults = ctx.table(defaults_raw, "vehicle_defaults", allowed)
-    dvals = {k: _vehicle_field(ctx, k, v, f"vehicle_defaults.{k}") for k, v in defaults.items()}
+    dvals: dict[str, Any] = {
+        k: _vehicle_field(ctx, k, v, f"vehicle_defaults.{k}") for k, v in defaults.items() if k != "camera"
+    }
+    if "camera" in defaults:
+        dvals["camera"] = _camera(ctx, defaults["camera"], "vehicle_defaults.camera")
+        dvals["camera_declared"] = True
     if not isinstance(raw, list) or not raw:
         raise ctx.err("vehicles", "must be a non-empty array of tables ([[vehicles]])", raw)
     out: list[Vehicle] = []
@@ -569,6 +622,9 @@ def _parse_vehicles(ctx: _Ctx, raw: Any, defaults_raw: Any) -> tuple[Vehicle, ..
         for k, v in t.items():
             if k in _VEHICLE_FIELDS:
                 vals[k] = _vehicle_field(ctx, k, v, f"{path}.{k}")
+        if "camera" in t:
+            vals["camera"] = _camera(ctx, t["camera"], f"{path}.camera")
+            vals["camera_declared"] = True
         for k in _VEHICLE_FIELDS:
             if k not in vals:
                 raise ctx.err(f"{path}.{k}", "missing (set it here or in [vehicle_defaults])")

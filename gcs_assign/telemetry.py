@@ -154,7 +154,33 @@ class ExtendedSysState:
         return None if self.landed_state is None else self.landed_state == MAV_LANDED_STATE_ON_GROUND
 
 
-Reading = Heartbeat | SysStatus | BatteryStatus | GlobalPosition | ExtendedSysState
+@dataclass(frozen=True, slots=True)
+class GpsRaw:
+    """GPS_RAW_INT: fix_type (GPS_FIX_TYPE, 3 = 3D), satellites visible (None if unknown), eph (HDOP, None)."""
+
+    sysid: int | None
+    compid: int | None
+    fix_type: int | None
+    satellites: int | None
+    hdop: float | None
+    issues: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class EkfStatus:
+    """EKF_STATUS_REPORT (ArduPilot): EKF_STATUS_FLAGS and the normalised innovation variances (1.0 = at limit)."""
+
+    sysid: int | None
+    compid: int | None
+    flags: int | None
+    velocity_variance: float | None
+    pos_horiz_variance: float | None
+    pos_vert_variance: float | None
+    compass_variance: float | None
+    issues: tuple[str, ...] = ()
+
+
+Reading = Heartbeat | SysStatus | BatteryStatus | GlobalPosition | ExtendedSysState | GpsRaw | EkfStatus
 
 
 def slot_constructor(cls: type) -> Callable[..., Any]:
@@ -500,7 +526,49 @@ parse_extended_sys_state: Callable[[Any], ExtendedSysState] = _guard(
 parse_extended_sys_state.__doc__ = "Parse an EXTENDED_SYS_STATE into an ExtendedSysState reading (never raises)."
 
 
+# ----------------------------------------------------------------------------- GPS_RAW_INT, EKF_STATUS_REPORT
+
+
+def _gps_raw(f: _Fields) -> GpsRaw:
+    sysid, compid = _src(f.msg, "get_srcSystem"), _src(f.msg, "get_srcComponent")
+    fix = f.int_("fix_type", 0, _apm.GPS_FIX_TYPE_PPP)
+    sats = f.int_("satellites_visible", 0, UINT8_MAX, unknown=(UINT8_MAX,))
+    eph = f.int_("eph", 0, UINT16_MAX, unknown=(UINT16_MAX,))
+    return GpsRaw(sysid, compid, fix, sats, None if eph is None else eph / 100.0, tuple(f.issues))
+
+
+parse_gps_raw_int: Callable[[Any], GpsRaw] = _guard(
+    "GPS_RAW_INT", _gps_raw, lambda issues: GpsRaw(None, None, None, None, None, tuple(issues))
+)
+parse_gps_raw_int.__doc__ = "Parse a GPS_RAW_INT into a GpsRaw reading (never raises)."
+
+
+def _variance(f: _Fields, name: str) -> float | None:
+    ok, value = f.raw(name)
+    if not ok:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+        f.bad(name, "not a finite non-negative number", value)
+        return None
+    return float(value)
+
+
+def _ekf_status(f: _Fields) -> EkfStatus:
+    sysid, compid = _src(f.msg, "get_srcSystem"), _src(f.msg, "get_srcComponent")
+    flags = f.int_("flags", 0, UINT16_MAX)
+    v = [_variance(f, n) for n in ("velocity_variance", "pos_horiz_variance", "pos_vert_variance", "compass_variance")]
+    return EkfStatus(sysid, compid, flags, v[0], v[1], v[2], v[3], tuple(f.issues))
+
+
+parse_ekf_status_report: Callable[[Any], EkfStatus] = _guard(
+    "EKF_STATUS_REPORT", _ekf_status, lambda issues: EkfStatus(None, None, None, None, None, None, None, tuple(issues))
+)
+parse_ekf_status_report.__doc__ = "Parse an EKF_STATUS_REPORT into an EkfStatus reading (never raises)."
+
+
 PARSERS: dict[str, Callable[[Any], Reading]] = {
+    "GPS_RAW_INT": parse_gps_raw_int,
+    "EKF_STATUS_REPORT": parse_ekf_status_report,
     "HEARTBEAT": parse_heartbeat,
     "SYS_STATUS": parse_sys_status,
     "BATTERY_STATUS": parse_battery_status,

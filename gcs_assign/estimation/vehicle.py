@@ -14,15 +14,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from gcs_assign.estimation.faults import Classification, FaultMap
+from gcs_assign.estimation.faults import TABLE1, Classification, FaultMap
+from gcs_assign.estimation.health import HealthMonitor, worse_control, worse_observe
 from gcs_assign.estimation.range import range_m, range_model
 from gcs_assign.estimation.soc import SocFilter
 from gcs_assign.geo import distance_to_polygon
 from gcs_assign.mission import Mission, Vehicle
 from gcs_assign.telemetry import (
     BatteryStatus,
+    EkfStatus,
     ExtendedSysState,
     GlobalPosition,
+    GpsRaw,
     Heartbeat,
     Reading,
     SysStatus,
@@ -52,6 +55,8 @@ class EstimateSnapshot:
     camera_ok: bool
     heartbeat_age_s: float | None
     ready: bool
+    not_ready: str | None = None  # why a disarmed vehicle may not be armed now (estimation/health.py)
+    fault_reasons: tuple[str, ...] = ()  # the health inputs beyond SYS_STATUS that worsened fault_index
 
     @property
     def key(self) -> tuple[int | None, tuple[int, ...], int | None, bool]:
@@ -119,6 +124,8 @@ class VehicleEstimate:
         self._range_soc: float | None = None  # the SOC that _range_r (eq. 7 range, metres) was computed for
         self._range_r = 0.0
         self._last_key: tuple | None = None
+        # health beyond SYS_STATUS (GPS fix, EKF, PREARM_CHECK, PreArm text, failsafe) and readiness to arm
+        self.health = HealthMonitor()
         # counters
         self.readings = 0
         self.issues = 0
@@ -147,11 +154,16 @@ class VehicleEstimate:
             self._battery(reading, wall_s)
         elif isinstance(reading, ExtendedSysState) and reading.on_ground is not None:
             self._on_ground = reading.on_ground
+        elif isinstance(reading, GpsRaw):
+            self.health.gps(reading)
+        elif isinstance(reading, EkfStatus):
+            self.health.ekf(reading)
 
     def _vehicle_clock(self, t: float) -> None:
         if self.vehicle_time_s is not None and t < self.vehicle_time_s - 1.0:
             self.soc_filter.reset()  # the vehicle rebooted: possibly a fresh battery
             self._soc_clock = None
+            self.health.reset()
         self.vehicle_time_s = t
 
     def _soc_time(self, wall_s: float) -> float:
@@ -163,7 +175,7 @@ class VehicleEstimate:
 
     def _heartbeat(self, hb: Heartbeat, wall_s: float) -> None:
         if hb.kind == "camera":
-            if self.fault_map.is_camera(hb.compid, hb.mav_type):
+            if self.is_camera(hb.compid, hb.mav_type):
                 self.camera_last_wall = wall_s
                 self.camera_status = hb.system_status
             return
@@ -173,6 +185,7 @@ class VehicleEstimate:
             self.first_heartbeat_wall = wall_s
         self.last_heartbeat_wall = wall_s
         self.system_status = hb.system_status
+        self.health.heartbeat_status(hb.system_status)
         self.custom_mode = hb.custom_mode
         self.mode = hb.mode
         if hb.armed is not None:
@@ -186,6 +199,7 @@ class VehicleEstimate:
             if key is None or key[0] is not masks[0] or key[1:] != masks[1:]:
                 self.classification = self.fault_map.classify_bits(*masks[1:])  # type: ignore[arg-type]
                 self._masks = masks
+            self.health.sys_status(s)
         self.soc_filter.update_sys_status(s, self._soc_time(wall_s))
 
     def _battery(self, b: BatteryStatus, wall_s: float) -> None:
@@ -245,8 +259,18 @@ class VehicleEstimate:
         age = self.heartbeat_age(now_wall)
         return age is None or age > self.hb_timeout
 
+    def is_camera(self, compid: int | None, mav_type: int | None) -> bool:
+        """True if a camera heartbeat is this vehicle's payload: its declared compid, else the [faults] map's."""
+        v = self.vehicle
+        if not v.camera_declared:
+            return self.fault_map.is_camera(compid, mav_type)
+        return v.camera is not None and compid == v.camera
+
     def camera_ok(self, now_wall: float) -> bool:
-        """Camera heartbeat fresh and not CRITICAL/EMERGENCY; before any, a grace of camera_timeout_s."""
+        """Camera heartbeat fresh and not CRITICAL/EMERGENCY; before any, a grace of camera_timeout_s. A vehicle
+        declared without a camera (camera = "none") has nothing to fail: always True."""
+        if self.vehicle.camera is None and self.vehicle.camera_declared:
+            return True
         if self.camera_last_wall is None:
             if self.first_heartbeat_wall is None:
                 return True
@@ -259,7 +283,20 @@ class VehicleEstimate:
         """Fault index 1..18 from the last SYS_STATUS and the camera; None before any SYS_STATUS."""
         if self.classification is None:
             return None
-        return self.classification.index(self.camera_ok(now_wall))
+        return self._index(self.classification, self.camera_ok(now_wall))[0]
+
+    def _index(self, cls: Classification, camera_ok: bool) -> tuple[int, tuple[str, ...]]:
+        """Table 1 row from SYS_STATUS's axes worsened by the health inputs, +9 with a failed camera."""
+        d = self.health.degradation(self.armed)
+        if not d.reasons:
+            return cls.index(camera_ok), ()
+        c = worse_control(cls.controllability, d.controllability)
+        o = worse_observe(cls.observability, d.observability)
+        return TABLE1[(c, o)] + (0 if camera_ok else 9), d.reasons
+
+    def not_ready(self, now_wall: float) -> str | None:
+        """Why the vehicle may not be armed now (PreArm text, GPS fix, EKF), None if ready or already armed."""
+        return self.health.not_ready(now_wall, self.armed)
 
     def unavailable_reason(self, now_wall: float) -> str | None:
         """Why the vehicle is unavailable (no heartbeat, link lost, charging, MAV_STATE), or None."""
@@ -342,6 +379,7 @@ class VehicleEstimate:
         soc = self.soc
         position_en = self.position_en
         last_hb = self.last_heartbeat_wall
+        index, reasons = (None, ()) if cls is None else self._index(cls, camera_ok)
         # EstimateSnapshot(sysid, index, soc, range_flags, fault_index, available, unavailable_reason, region,
         #   region_inside, position, position_en, mode, armed, landed, charging, camera_ok, heartbeat_age_s, ready)
         return _new_snapshot(
@@ -349,7 +387,7 @@ class VehicleEstimate:
             self.vehicle.index,
             soc,
             self.range_flags(),
-            None if cls is None else cls.index(camera_ok),
+            index,
             reason is None,
             reason,
             self._region,
@@ -363,6 +401,8 @@ class VehicleEstimate:
             camera_ok,
             None if last_hb is None else max(0.0, now_wall - last_hb),
             last_hb is not None and cls is not None and soc is not None and position_en is not None,
+            self.health.not_ready(now_wall, self.armed),
+            reasons,
         )
 
     def changed(self, now_wall: float) -> bool:
