@@ -235,3 +235,23 @@ def test_constructor_validates() -> None:
         SocFilter(0.0, 4)
     with pytest.raises(ValueError):
         SocFilter(5000.0, 0)
+
+
+def test_a_voltage_that_disagrees_with_remaining_is_set_aside_instead_of_flipping_the_soc() -> None:
+    # ArduPilot SITL's plain "+" frame: 12.6 V (4.2 V per cell of a 3S pack) while battery_remaining falls
+    f = SocFilter(5000, 3, 0.02)
+    socs = []
+    for i in range(600):
+        rem = round(1.0 - i / 1000, 2)
+        f.update_battery_status(BatteryStatus(1, 1, 0, 12.6, (12.6,), 10.0, None, None, rem, None, None, None, None,
+                                              None), float(i))  # fmt: skip
+        socs.append(f.soc)
+    jumps = sum(abs(a - b) > 0.05 for a, b in itertools.pairwise(socs))
+    assert jumps == 0 and f.resets == 0
+    assert not f.voltage_trusted and f.voltage_ignored > 0
+    assert abs(socs[-1] - 0.40) < 0.05  # it follows the autopilot's battery_remaining
+    # a real swap still re-initialises: battery_remaining jumps to full and the voltage agrees again
+    for i in range(600, 620):
+        f.update_battery_status(BatteryStatus(1, 1, 0, 12.6, (12.6,), 1.0, None, None, 1.0, None, None, None, None,
+                                              None), float(i))  # fmt: skip
+    assert f.soc is not None and f.soc > 0.95 and f.voltage_trusted

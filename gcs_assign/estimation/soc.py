@@ -19,6 +19,12 @@ The two measurements of one BATTERY_STATUS are gated in sequence (the voltage ag
 after battery_remaining); when both pass and the intermediate estimate needs no clamping they go into
 one filterpy update with a 2-row H and diagonal R, which is the same posterior as the two scalar
 updates in a row (up to float rounding), otherwise they are applied one after the other.
+Disagreeing sources: when the voltage's SOC and battery_remaining of the same message differ by more than
+`disagree` for `disagree_count` messages in a row (ArduPilot SITL's plain frame holds 12.6 V while
+battery_remaining falls), the voltage is set aside (`voltage_trusted` False, `voltage_ignored` counts) until
+they agree again for `agree_count` messages; and a run of gated-out voltages never re-initialises the filter
+while battery_remaining is arriving. So the estimate follows the autopilot's own figure instead of flipping
+between the two.
 """
 
 from __future__ import annotations
@@ -107,6 +113,9 @@ class SocFilter:
         holdoff_s: float = 5.0,
         gate_sigma: float = 5.0,
         gate_count: int = 3,
+        disagree: float = 0.2,
+        disagree_count: int = 3,
+        agree_count: int = 10,
     ) -> None:
         if not (capacity_mah > 0 and cells >= 1 and internal_resistance_ohm >= 0):
             raise ValueError("capacity_mah > 0, cells >= 1 and internal_resistance_ohm >= 0 are required")
@@ -124,6 +133,14 @@ class SocFilter:
         self.holdoff_s = holdoff_s
         self.gate2 = gate_sigma**2
         self.gate_count = gate_count
+        self.disagree = disagree
+        self.disagree_count = disagree_count
+        self.agree_count = agree_count
+        self.voltage_trusted = True
+        self.voltage_ignored = 0
+        self._disagree_run = 0
+        self._agree_run = 0
+        self._remaining_t: float | None = None  # time of the last valid battery_remaining
         self.rejected = 0
         self.resets = 0
         self.battery_id: int | None = None
@@ -180,11 +197,13 @@ class SocFilter:
             return
         self._last_bs_t = t
         self._predict(b.current_a, b.consumed_mah, t)
-        if b.remaining is not None and b.voltage_v is not None and self._measure_both(b):
+        use_voltage = self._consistent(b.remaining, b.voltage_v, b.current_a, t)
+        if b.remaining is not None and use_voltage and self._measure_both(b):
             return
         if b.remaining is not None:
             self._measure_remaining(b.remaining)
-        if b.voltage_v is not None:
+        if use_voltage:
+            assert b.voltage_v is not None
             self._measure_voltage(b.voltage_v, b.current_a)
 
     def update_sys_status(self, s: SysStatus, t: float) -> None:
@@ -194,10 +213,35 @@ class SocFilter:
         if not self._clock(t):
             return
         self._predict(s.current_a, None, t)
+        use_voltage = self._consistent(s.remaining, s.voltage_v, s.current_a, t)
         if s.remaining is not None:
             self._measure_remaining(s.remaining)
-        if s.voltage_v is not None:
+        if use_voltage:
+            assert s.voltage_v is not None
             self._measure_voltage(s.voltage_v, s.current_a)
+
+    def _consistent(self, remaining: float | None, voltage_v: float | None, current_a: float | None, t: float) -> bool:
+        """Whether to use this message's voltage: False while it has disagreed with battery_remaining (above)."""
+        if remaining is not None and math.isfinite(remaining) and 0.0 <= remaining <= 1.0:
+            self._remaining_t = t
+        if voltage_v is None:
+            return False
+        zr = self._voltage_measurement(voltage_v, current_a)
+        if zr is not None and remaining is not None and math.isfinite(remaining):
+            if abs(zr[0] - remaining) > self.disagree:
+                self._disagree_run += 1
+                self._agree_run = 0
+                if self._disagree_run >= self.disagree_count:
+                    self.voltage_trusted = False
+            else:
+                self._agree_run += 1
+                self._disagree_run = 0
+                if self._agree_run >= self.agree_count:
+                    self.voltage_trusted = True
+        if not self.voltage_trusted or self._disagree_run > 0:
+            self.voltage_ignored += 1
+            return False
+        return True
 
     def predict_current(self, current_a: float, t: float) -> None:
         """Coulomb-count a current (A, positive = discharge) held since the last input, up to t."""
@@ -263,6 +307,13 @@ class SocFilter:
         if y * y > self.gate2 * (p + r):
             self.rejected += 1
             self._runs[which] += 1
+            remaining_live = (
+                self._remaining_t is not None
+                and self._t_seen is not None
+                and self._t_seen - self._remaining_t <= self.holdoff_s
+            )
+            if which == "voltage" and remaining_live:
+                return  # the voltage alone never overrules a live battery_remaining (a swap moves both)
             if self._runs[which] >= self.gate_count:
                 self._kf.x = np.array([[z]])
                 self._kf.P = np.array([[r]])
