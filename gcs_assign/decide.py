@@ -132,3 +132,45 @@ def decide(
         assignment=new,
         changed=tuple(a != b for a, b in zip(new, prev, strict=True)),
     )
+
+
+class CauseLimiter:
+    """Bounds decisions per cause per window (a storm of flapping inputs cannot become a storm of decisions).
+
+    A cause is one trigger ("uav1:range", "goal2:operator"); at most `per_cause` decisions per `window_s` may be
+    caused by it and at most `total` by all causes together. A cause over its bound is held, not lost: it is
+    admitted again once the window has room. `start` and `resume` are never held. Pure: the caller passes time."""
+
+    def __init__(self, per_cause: int = 6, total: int = 30, window_s: float = 60.0) -> None:
+        if per_cause < 1 or total < 1 or not window_s > 0:
+            raise ValueError("per_cause >= 1, total >= 1 and window_s > 0 are required")
+        self.per_cause, self.total, self.window_s = per_cause, total, window_s
+        self._times: dict[str, list[float]] = {}
+        self._all: list[float] = []
+        self.held_count: dict[str, int] = {}  # causes held, since the start
+
+    def _trim(self, ts: list[float], now: float) -> list[float]:
+        cut = now - self.window_s
+        i = 0
+        while i < len(ts) and ts[i] <= cut:
+            i += 1
+        del ts[:i]
+        return ts
+
+    def admit(self, causes: Sequence[str], now: float) -> tuple[list[str], list[str]]:
+        """Split causes into (admitted, held); admitted ones are counted as one decision at `now`."""
+        allowed: list[str] = []
+        held: list[str] = []
+        room_total = len(self._trim(self._all, now)) < self.total
+        for c in causes:
+            ts = self._trim(self._times.setdefault(c, []), now)
+            if c in ("start", "resume") or (room_total and len(ts) < self.per_cause):
+                allowed.append(c)
+            else:
+                held.append(c)
+                self.held_count[c] = self.held_count.get(c, 0) + 1
+        if allowed:
+            self._all.append(now)
+            for c in allowed:
+                self._times[c].append(now)
+        return allowed, held

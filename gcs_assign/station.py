@@ -17,15 +17,17 @@ from typing import Any
 
 from gcs_assign import telemetry
 from gcs_assign.autopilot import Autopilot, for_heartbeat
-from gcs_assign.decide import Decision, UavInput, decide, preference_names
+from gcs_assign.decide import CauseLimiter, Decision, UavInput, decide, preference_names
 from gcs_assign.estimation.vehicle import EstimateSnapshot, VehicleEstimate
 from gcs_assign.goals import PRIORITY_NAMES, GoalBook, GoalEvent
 from gcs_assign.journal import Journal
 from gcs_assign.mavlink.commands import Sequence
-from gcs_assign.mavlink.link import FrameInfo, Link
+from gcs_assign.mavlink.link import Addr, FrameInfo, Link
 from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionUpload
 from gcs_assign.mission import Mission
+from gcs_assign.streams import StreamRequester
 from gcs_assign.sweep import lawnmower
+from gcs_assign.tasks import EnsureMission, RefusalBook, refusal_reason, same_mission
 
 log = logging.getLogger("gcs_assign.station")
 
@@ -40,6 +42,12 @@ IDLE_GRACE_S = 3.0  # wall seconds a started sweep may sit disarmed before it is
 VEHICLE_LOG_INTERVAL_S = 0.5  # wall seconds between per-vehicle run-log samples
 LINK_LOG_INTERVAL_S = 1.0  # wall seconds between link-counter samples in the run log
 FULL_DETECT_INTERVAL_S = 1.0  # wall seconds between event-detection passes over every vehicle
+BASE_RADIUS_M = 30.0  # a landed vehicle this close to the base is "at base" (swaps, failsafe landings)
+SWAP_GRACE_S = 5.0  # landed at base for a charge without a charger reporting CHARGING: waiting for a battery swap
+SWAP_FULL_SOC = 0.9  # a pack at least this full after a reboot at base, or risen to it while landed, was swapped
+SWAP_RISE = 0.2  # ... having risen by at least this much from the lowest SOC seen while landed at base
+REBOOT_SWAP_WINDOW_S = 30.0  # after a reboot at base, how long the first SOC may take to show a full pack
+READBACK_RETRIES = 2  # a mission read-back (before a re-upload) gives up early: the upload is the fallback
 
 
 @dataclass
@@ -73,6 +81,18 @@ class VehicleSlot:
     preference: str = "none"
     bids: dict[str, float] = field(default_factory=dict)
     autopilot: Autopilot = field(default_factory=lambda: for_heartbeat(None))  # set from its HEARTBEAT
+    streams: StreamRequester | None = None
+    refusals: RefusalBook = field(default_factory=RefusalBook)
+    onboard: list[Any] | None = None  # the mission the station last saw the vehicle accept or hold
+    mode: str | None = None  # the last autopilot mode seen
+    failsafe: str | None = None  # a failsafe mode the vehicle entered by itself while flying
+    stranded: str | None = None  # "landed away from base after failsafe LAND": never relaunched automatically
+    swap_wait_since: float | None = None  # landed at base wanting a charge, no charger seen, since
+    waiting_swap: bool = False
+    min_soc_at_base: float | None = None  # lowest SOC while landed at base (a rise means a swap)
+    reboot_at: float | None = None  # station time of the last reboot, for the swap check
+    blocked: str | None = None  # the station-side reason it cannot take a task (last detection pass)
+    camera_addr: Addr | None = None  # a camera speaking from its own source address
 
 
 class Station:
@@ -99,6 +119,17 @@ class Station:
         self.vehicles: dict[int, VehicleSlot] = {
             v.sysid: VehicleSlot(v.sysid, v.index, VehicleEstimate(mission, v.sysid)) for v in mission.vehicles
         }
+        for slot in self.vehicles.values():
+            slot.streams = StreamRequester(
+                slot.sysid,
+                mission.streams,
+                gcs_sysid=link.sysid,
+                gcs_compid=link.compid,
+                heartbeat_timeout_s=mission.link.heartbeat_timeout_s,
+            )
+        self.limiter = CauseLimiter()
+        self._held: list[str] = []  # decision causes held by the limiter, admitted when its window has room
+        self._side: list[tuple[int, int, Any]] = []  # camera frames from their own address (see _accept)
         self.sysids = tuple(mission.sysids)
         g = mission.goals
         self.goals = GoalBook(
@@ -115,7 +146,8 @@ class Station:
         self.decisions: list[Decision] = []
         self.decision_sim: list[float] = []
         self.mission_log: list[tuple[int, int, list[Any]]] = []  # (sysid, goal, items) of every mission sent
-        self.uploads = {"ok": 0, "failed": 0, "retried": 0}
+        self.uploads = {"ok": 0, "failed": 0, "retried": 0, "held": 0, "sent": 0}
+        self.refused_commands = 0  # commands and uploads the vehicles refused (COMMAND_ACK / MISSION_ACK errors)
         self.achievements: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
         # Called with each event dict as it happens (the console printer of `run`/`demo`; docs/station.md).
@@ -145,8 +177,26 @@ class Station:
     # ------------------------------------------------------------------ link filter
 
     def _accept(self, info: FrameInfo) -> bool | str:
-        """Only the mission's sysids may talk to the station; other senders are counted and ignored."""
-        return True if info.sysid in self.vehicles else "unknown_sysid"
+        """Only the mission's sysids may talk to the station; other senders are counted and ignored.
+
+        A vehicle's declared camera compid may speak from its own source address (a companion computer): its
+        first such address is remembered and its frames are handled by the station here, outside the Link's
+        one-address-per-sysid pinning (so it neither pins the sysid nor raises an address conflict); the Link
+        counts them as rejected "camera_own_address". Any other compid from a second address is the Link's
+        business (a conflict, or a takeover)."""
+        slot = self.vehicles.get(info.sysid)
+        if slot is None:
+            return "unknown_sysid"
+        cam = slot.est.vehicle.camera
+        if cam is None or info.compid != cam or info.addr == info.pinned_addr:
+            return True
+        if slot.camera_addr is None:
+            slot.camera_addr = info.addr
+            self._event("INFO", f"uav{info.sysid}: camera (compid {cam}) on its own address {info.addr}")
+        if info.addr != slot.camera_addr:
+            return "camera_address_conflict"
+        self._side.append((info.sysid, info.compid, info.msg))
+        return "camera_own_address"
 
     # ------------------------------------------------------------------ journal
 
@@ -211,6 +261,19 @@ class Station:
                 self._goal_event(ev)
             return self.goals.as_list()[goal - 1]
 
+    def mark_charged(self, sysid: int) -> dict[str, Any]:
+        """The operator swapped (or charged) this vehicle's battery and cleared it: a fresh SOC estimate, no battery-
+        swap wait, no refusal back-off, no failsafe landing held against it. KeyError for an unknown sysid."""
+        with self.lock:
+            s = self.vehicles[sysid]
+            self._swap_done(s, "operator marked it charged")
+            s.stranded = None
+            s.failsafe = None
+            s.est.health.failsafe_mode = None
+            s.refusals.reset()
+            self._dirty.add(sysid)
+            return self.status()["vehicles"][str(sysid)]
+
     def goal_list(self) -> list[dict[str, Any]]:
         """The goals for the control API."""
         with self.lock:
@@ -234,6 +297,8 @@ class Station:
                     "preference": s.preference,
                     "mode": snap.mode,
                     "task": None if s.task is None else {"kind": s.task.kind, "goal": s.task.goal},
+                    "state": self._state(s, snap, now),
+                    "ready": snap.ready and snap.not_ready is None,
                 }
             stats = self.link.stats()
             return {
@@ -243,6 +308,7 @@ class Station:
                 "sim_time": self.sim_time,
                 "vehicles": vehicles,
                 "uploads": dict(self.uploads),
+                "refused_commands": self.refused_commands,
                 "link": {
                     "received": stats.get("received", 0),
                     "rejected": dict(stats.get("rejected", {})),
@@ -259,19 +325,42 @@ class Station:
         with self.lock:
             for rec in self.link.poll(2000):
                 self._handle(rec.sysid, rec.compid, rec.msg, now)
+            if self._side:
+                side, self._side = self._side, []
+                for sysid, compid, msg in side:
+                    self._handle(sysid, compid, msg, now)
             for ev in self.link.pop_events():
                 self._event("WARN" if ev.kind == "address_conflict" else "INFO", f"link {ev.kind}: {ev.detail}")
             self.link.tick(now)
+            for slot in self.vehicles.values():
+                if slot.streams is not None:
+                    self._send(slot, slot.streams.tick(now))
             self._start_rereads(now)
             self._advance_tasks(now)
             for ev in self.goals.tick(self.sim_time):
                 self._goal_event(ev)
             self._detect(now)
-            if self._pending and self._can_decide(now):
-                trigger = ",".join(dict.fromkeys(self._pending))
-                self._pending.clear()
-                self._decide(trigger, now)
+            if (self._pending or self._held) and self._can_decide(now):
+                self._admit_and_decide(now)
             self._log_vehicles(now)
+
+    def _admit_and_decide(self, now: float) -> None:
+        """Decide on the pending causes the limiter admits; the others wait for room (docs/station.md)."""
+        causes = list(dict.fromkeys([*self._held, *self._pending]))
+        self._pending.clear()
+        allowed, held = self.limiter.admit(causes, now)
+        for c in held:
+            if c not in self._held:
+                self._event("WARN", f"decisions caused by {c} exceed {self.limiter.per_cause} per "
+                            f"{self.limiter.window_s:g} s (or {self.limiter.total} in all): held until the window "
+                            "has room", kind="warning", cause=c)  # fmt: skip
+        self._held = held
+        if allowed:
+            self._decide(",".join(allowed), now)
+
+    def _send(self, s: VehicleSlot, msgs: list[Any]) -> None:
+        if msgs:
+            self.link.send_many(s.sysid, msgs)
 
     def run(
         self, until: Callable[[], bool] | None = None, max_wall_s: float | None = None, period_s: float = 0.01
@@ -294,25 +383,36 @@ class Station:
             return
         mtype = msg.get_type()
         self._dirty.add(sysid)
+        streams = slot.streams
+        if compid == 1 and streams is not None:
+            streams.seen(mtype, now)
         reading = telemetry.parse(msg, mtype)
         if reading is not None:
             boot = getattr(msg, "time_boot_ms", None)
             vs = boot / 1000.0 if isinstance(boot, int) and boot >= 0 else None
             if vs is not None and slot.boot_s is not None and vs < slot.boot_s - 5.0:
-                self._event("WARN", f"vehicle {sysid} rebooted (time_boot_ms went back)")
-                self._pending.append(f"uav{sysid}:reboot")
-                if slot.task is not None and slot.task.kind == "goal":
-                    self._restart_task(slot, now, "vehicle rebooted")
+                self._rebooted(slot, now)
             if vs is not None:
                 slot.boot_s = vs
             if isinstance(reading, telemetry.Heartbeat) and reading.kind == "autopilot":
                 slot.autopilot = for_heartbeat(reading.autopilot)
+                if streams is not None:
+                    self._send(slot, streams.on_heartbeat(now))
+                slot.est.ingest(reading, now, vs)
+                if reading.mode != slot.mode:
+                    self._mode_changed(slot, slot.mode, reading.mode)
+                    slot.mode = reading.mode
+                return
             slot.est.ingest(reading, now, vs)
             return
         if mtype == "STATUSTEXT":
-            text = getattr(msg, "text", "")
+            text = str(getattr(msg, "text", "")).rstrip("\x00")
+            if compid == 1:
+                slot.est.health.statustext(text, now)
             self._event("WARN" if getattr(msg, "severity", 6) <= 4 else "INFO", f"uav{sysid}: {text}")
             return
+        if mtype == "COMMAND_ACK" and compid == 1 and streams is not None:
+            self._send(slot, streams.on_message(msg, now))
         task = slot.task
         if mtype in TASK_MSGS and task is not None and task.seq.state == "running" and compid == 1:
             self.link.send_many(sysid, task.seq.on_message(msg, now))
@@ -324,6 +424,143 @@ class Station:
                 task.reached = max(task.reached, seq)
             elif seq == task.last_sweep_seq and task.reached >= 1:
                 self._sweep_done(slot, now)
+
+    # ------------------------------------------------------------------ reboots, failsafes, battery swaps
+
+    def _rebooted(self, s: VehicleSlot, now: float) -> None:
+        """time_boot_ms went back: ask for streams again, forget refusals, re-run its goal (the mission is read
+        back first: ArduPilot keeps it across a reboot)."""
+        self._event("WARN", f"vehicle {s.sysid} rebooted (time_boot_ms went back)")
+        self._pending.append(f"uav{s.sysid}:reboot")
+        s.reboot_at = now
+        s.refusals.reset()
+        s.failsafe = None
+        if s.streams is not None:
+            self._send(s, s.streams.on_reboot(now))
+        if s.task is not None and s.task.kind == "goal":
+            self._restart_task(s, now, "vehicle rebooted")
+
+    def _mode_changed(self, s: VehicleSlot, before: str | None, after: str | None) -> None:
+        """A flying vehicle entering a failsafe mode (LAND, RTL, ...) the station did not command chose it itself:
+        its fault index is worsened, it is unavailable, and its goal task is dropped (docs/mavlink.md)."""
+        fs = s.autopilot.failsafe_modes
+        if after in fs and before not in fs:
+            commanded = s.task is not None and s.task.kind in ("rtl", "land")
+            if commanded or not s.est.armed:
+                return
+            s.failsafe = after
+            s.est.health.failsafe_mode = after
+            self._event("WARN", f"uav{s.sysid} entered {after} by itself (failsafe): its goal goes to another UAV",
+                        kind="failsafe", sysid=s.sysid, mode=after)  # fmt: skip
+            task = s.task
+            if task is not None and task.kind in ("goal", "resume"):
+                if task.seq.state == "running":
+                    self._send(s, task.seq.cancel(self.clock(), "vehicle in failsafe"))
+                s.task = None
+        elif s.failsafe is not None and after not in fs:
+            self._event("INFO", f"uav{s.sysid} left failsafe {s.failsafe} (now {after})")
+            s.failsafe = None
+            s.est.health.failsafe_mode = None
+
+    def _at_base(self, snap: EstimateSnapshot) -> bool:
+        pos = snap.position_en
+        base = self.mission.base
+        return pos is not None and math.hypot(pos[0] - base.east_m, pos[1] - base.north_m) <= BASE_RADIUS_M
+
+    def _watch_vehicle(self, s: VehicleSlot, snap: EstimateSnapshot, now: float) -> None:
+        """Failsafe landings (at base: over; away: stranded until back at base) and battery swaps."""
+        landed = snap.landed is True
+        at_base = self._at_base(snap)
+        if s.failsafe is not None and landed:
+            if at_base:
+                self._event("INFO", f"uav{s.sysid} landed at base after failsafe {s.failsafe}")
+            else:
+                s.stranded = f"landed away from base after failsafe {s.failsafe}"
+                self._event("WARN", f"uav{s.sysid} {s.stranded}: not relaunched until it is back at base or "
+                            "the operator clears it", kind="stranded", sysid=s.sysid)  # fmt: skip
+            s.failsafe = None
+            s.est.health.failsafe_mode = None
+        if s.stranded is not None and landed and at_base:
+            self._event("INFO", f"uav{s.sysid} is back at base: available again ({s.stranded} cleared)")
+            s.stranded = None
+        if not (landed and at_base):
+            s.swap_wait_since = None
+            s.min_soc_at_base = None
+            return
+        soc = snap.soc
+        if soc is not None:
+            s.min_soc_at_base = soc if s.min_soc_at_base is None else min(s.min_soc_at_base, soc)
+        if s.waiting_swap and soc is not None:
+            if s.reboot_at is not None and now - s.reboot_at <= REBOOT_SWAP_WINDOW_S and soc >= SWAP_FULL_SOC:
+                self._swap_done(s, "rebooted at base with a full pack")
+            elif s.min_soc_at_base is not None and soc >= SWAP_FULL_SOC and soc - s.min_soc_at_base >= SWAP_RISE:
+                self._swap_done(s, "battery rose while landed at base")
+            return
+        if snap.charging or s.preference != "charge" or self.assignment[s.index] != 0:
+            s.swap_wait_since = None
+            return
+        if s.swap_wait_since is None:
+            s.swap_wait_since = now
+        elif now - s.swap_wait_since >= SWAP_GRACE_S:
+            s.waiting_swap = True
+            self._event("WARN", f"uav{s.sysid} is waiting for a battery swap (no charger reports CHARGING): swap "
+                        f"it, or `gcs-assign vehicle charged {s.sysid}`", kind="swap_wait", sysid=s.sysid)  # fmt: skip
+
+    def _swap_done(self, s: VehicleSlot, why: str) -> None:
+        was = s.waiting_swap
+        s.waiting_swap = False
+        s.swap_wait_since = None
+        s.min_soc_at_base = None
+        s.reboot_at = None
+        if why.startswith("operator"):
+            s.est.soc_filter.reset()  # the next battery reading re-initialises the estimate
+        self._event("INFO", f"uav{s.sysid}: battery swapped ({why})", kind="charged", sysid=s.sysid, waited=was)
+        self._pending.append(f"uav{s.sysid}:charged")
+
+    def _blocked(self, s: VehicleSlot, snap: EstimateSnapshot, now: float) -> str | None:
+        """Why the station will not give this vehicle a task although its link is fine, or None."""
+        if s.stranded is not None:
+            return s.stranded
+        if s.failsafe is not None:
+            return f"in failsafe {s.failsafe} (chosen by the vehicle)"
+        refused = s.refusals.blocked(now)
+        if refused is not None:
+            return refused
+        if s.waiting_swap:
+            return "waiting for battery swap"
+        if snap.not_ready is not None and snap.landed is not False:
+            return f"not ready: {snap.not_ready}"
+        return None
+
+    def _state(self, s: VehicleSlot, snap: EstimateSnapshot, now: float) -> str:
+        """One operator phrase for the vehicle: what it does, or why it does nothing."""
+        if snap.heartbeat_age_s is None:
+            return "no heartbeat yet"
+        if snap.unavailable_reason == "link lost":
+            return "link lost"
+        blocked = self._blocked(s, snap, now)
+        if blocked is not None:
+            return blocked
+        if snap.unavailable_reason is not None:
+            return snap.unavailable_reason
+        if not snap.ready:
+            return "waiting for telemetry"
+        t = s.task
+        if t is not None:
+            if t.kind == "goal":
+                if t.retry_at is not None:
+                    return f"retrying goal {t.goal}"
+                if t.seq.state == "running":
+                    return f"starting goal {t.goal}"
+                return f"flying goal {t.goal}" if snap.landed is False else f"goal {t.goal} started, on the ground"
+            if t.kind == "rtl":
+                return "returning to base" if snap.landed is False else "at base (RTL)"
+            if t.kind == "land":
+                return "landing"
+            return f"re-reading its mission (goal {t.goal})"
+        if snap.landed is False:
+            return "flying, no task"
+        return "idle at base" if self._at_base(snap) else "landed, no task"
 
     # ------------------------------------------------------------------ goals achieved
 
@@ -359,6 +596,15 @@ class Station:
                 s.task.camera_ok_throughout = False
             prev = s.last_snapshot
             s.last_snapshot = snap
+            self._watch_vehicle(s, snap, now)
+            blocked = self._blocked(s, snap, now)
+            if (blocked is None) != (s.blocked is None):
+                self._pending.append(f"uav{s.sysid}:available")
+                self._journal("blocked", sysid=s.sysid, before=s.blocked, after=blocked)
+                text = f"uav{s.sysid}: {blocked}" if blocked else f"uav{s.sysid}: can take tasks again ({s.blocked})"
+                self._event("WARN" if blocked else "INFO", text, kind="vehicle_lost" if blocked else "vehicle_back",
+                            sysid=s.sysid, before=s.blocked, after=blocked)  # fmt: skip
+            s.blocked = blocked
             if prev is None or (
                 prev.fault_index == snap.fault_index
                 and prev.range_flags == snap.range_flags
@@ -399,7 +645,7 @@ class Station:
             fault=snap.fault_index if snap.fault_index is not None else 1,
             range_flags=tuple(snap.range_flags) if ready else (0,) * self.k,
             location=snap.region if snap.region is not None else self.mission.base.region,
-            available=bool(snap.available and ready),
+            available=bool(snap.available and ready and s.blocked is None),
         )
 
     def _decide(self, trigger: str, now: float) -> None:
@@ -441,6 +687,8 @@ class Station:
     def _actuate(self, s: VehicleSlot, goal: int, preference: str, now: float) -> None:
         if s.task is not None and s.task.seq.state == "running":
             self.link.send_many(s.sysid, s.task.seq.cancel(now, "re-tasked"))
+        if s.task is not None and s.task.kind == "goal":
+            self._note_onboard(s, s.task)
         s.task = None
         if goal > 0:
             self._start_goal(s, goal, now)
@@ -472,9 +720,18 @@ class Station:
         ):
             return  # already on its way home, or waiting to retry
         snap = s.last_snapshot or s.est.snapshot(now)
-        flying = snap.landed is False and snap.mode not in ("RTL", "LAND")
-        # Landed at base and wanting serv/charge: RTL there is the request (docs/station.md).
-        at_base_request = snap.landed is not False and snap.available and preference in ("serv", "charge")
+        own = s.autopilot.failsafe_modes
+        flying = snap.landed is False and snap.mode not in ("RTL", "LAND") and snap.mode not in own and not s.failsafe
+        # Landed at base and wanting serv/charge: RTL there is the request (docs/station.md). Never for a vehicle
+        # landed elsewhere (RTL would fly it home from the field) or one already waiting for a battery swap.
+        at_base_request = (
+            snap.landed is not False
+            and snap.available
+            and preference in ("serv", "charge")
+            and self._at_base(snap)
+            and s.stranded is None
+            and not s.waiting_swap
+        )
         if flying or at_base_request:
             seq = s.autopilot.rtl_sequence(s.sysid, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
             s.task = Task("rtl", 0, seq, attempts=attempts)
@@ -494,9 +751,24 @@ class Station:
 
     def _start_goal(self, s: VehicleSlot, goal: int, now: float, attempts: int = 1) -> None:
         items, last, airborne = self._sweep_items(s, goal, now)
-        upload = MissionUpload(s.sysid, 1, items, gcs_sysid=self.link.sysid, gcs_compid=self.link.compid)
+        gcs = {"gcs_sysid": self.link.sysid, "gcs_compid": self.link.compid}
+        ignore_first = s.autopilot.name == "ardupilot"  # ArduPilot replaces item 0 with its home
+
+        def on_upload() -> None:
+            self.mission_log.append((s.sysid, goal, items))
+            self.uploads["sent"] += 1
+
+        # Read the vehicle's mission back first only when it may hold this one already (we sent or saw it).
+        check = s.onboard is not None and same_mission(s.onboard, items, ignore_first)
+        ensure = EnsureMission(
+            items,
+            lambda: MissionUpload(s.sysid, 1, items, **gcs),
+            (lambda: MissionDownload(s.sysid, 1, max_retries=READBACK_RETRIES, **gcs)) if check else None,
+            ignore_first=ignore_first,
+            on_upload=on_upload,
+        )
         seq = s.autopilot.launch_sequence(
-            upload,
+            ensure,
             s.sysid,
             s.est.vehicle.altitude_m,
             airborne=airborne,
@@ -504,7 +776,6 @@ class Station:
             gcs_compid=self.link.compid,
         )
         s.task = Task("goal", goal, seq, items=items, last_sweep_seq=last, attempts=attempts)
-        self.mission_log.append((s.sysid, goal, items))
         self.link.send_many(s.sysid, seq.start(now))
         self._event("INFO", f"uav{s.sysid}: mission for goal {goal} ({len(items)} items, attempt {attempts})")
 
@@ -576,7 +847,12 @@ class Station:
                         self._idle(s, s.preference, now, attempts=task.attempts + 1)
                 continue
             if task.retry_at is not None:
-                if now >= task.retry_at and self.assignment[s.index] == task.goal and task.goal > 0:
+                if (
+                    now >= task.retry_at
+                    and self.assignment[s.index] == task.goal
+                    and task.goal > 0
+                    and s.blocked is None
+                ):
                     self.uploads["retried"] += 1
                     self._start_goal(s, task.goal, now, attempts=task.attempts + 1)
                 continue
@@ -599,8 +875,13 @@ class Station:
             task.done_at = now
             return
         snap = s.last_snapshot
+        if s.failsafe is not None or s.stranded is not None:
+            s.task = None  # never relaunched after a failsafe: the next decision reassigns its goal
+            return
         if snap is None or snap.armed is not False or not snap.available or now - task.done_at < IDLE_GRACE_S:
             return
+        if s.blocked is not None:
+            return  # not ready (or refused): the availability event re-plans; no relaunch now
         if task.attempts >= MAX_TASK_ATTEMPTS:
             self._event("ERROR", f"uav{s.sysid}: goal {task.goal} sweep never got airborne; given up")
             s.task = None
@@ -608,21 +889,57 @@ class Station:
             return
         self._restart_task(s, now, "disarmed on the ground instead of flying its sweep")
 
+    def _note_onboard(self, s: VehicleSlot, task: Task) -> None:
+        """Remember what the vehicle holds once the upload step of a goal task is over."""
+        steps = getattr(task.seq, "steps", None)
+        ensure = steps[0] if steps else None
+        if isinstance(ensure, EnsureMission):
+            if ensure.state == "done":
+                s.onboard = list(task.items)
+            elif ensure.uploaded:
+                s.onboard = None  # a partial or refused upload: unknown now
+
     def _report_upload(self, s: VehicleSlot, task: Task, now: float) -> None:
         ok = task.seq.state == "done"
-        upload = task.seq.steps[0] if hasattr(task.seq, "steps") else None
+        steps = getattr(task.seq, "steps", None)
+        upload = steps[0] if steps else None
         retries = getattr(upload, "retries", 0) if upload is not None else 0
+        held = isinstance(upload, EnsureMission) and upload.held
+        self._note_onboard(s, task)
+        if held:
+            self.uploads["held"] += 1
+        upload_failed = not ok and getattr(task.seq, "failed_step", None) in (0, None)
         result = "ok" if ok else (task.seq.error or "failed")
-        self.uploads["ok" if ok else "failed"] += 1
+        if ok:
+            self.uploads["ok"] += 1
+        elif upload_failed:
+            self.uploads["failed"] += 1
         if self.runlog is not None:
             self.runlog.log_upload(s.sysid, task.goal, len(task.items), result, retries)
-        self._journal("upload", sysid=s.sysid, goal=task.goal, result=result, attempt=task.attempts)
+        self._journal("upload", sysid=s.sysid, goal=task.goal, result=result, attempt=task.attempts, held=held)
         if ok:
-            self._event("INFO", f"uav{s.sysid}: goal {task.goal} mission uploaded and started", kind="upload",
-                        sysid=s.sysid, goal=task.goal)  # fmt: skip
+            s.refusals.succeeded()
+            how = "already on board (read back), started" if held else "uploaded and started"
+            self._event("INFO", f"uav{s.sysid}: goal {task.goal} mission {how}", kind="upload",
+                        sysid=s.sysid, goal=task.goal, held=held)  # fmt: skip
             return
-        self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}",
-                    kind="upload_failed", sysid=s.sysid, goal=task.goal, result=result)  # fmt: skip
+        if upload_failed:
+            self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}",
+                        kind="upload_failed", sysid=s.sysid, goal=task.goal, result=result)  # fmt: skip
+        else:  # the mission is on board; a command of the launch was refused or unanswered
+            self._event("WARN", f"uav{s.sysid}: goal {task.goal} launch stopped (attempt {task.attempts}), mission "
+                        f"kept on board: {result}", kind="refused", sysid=s.sysid, goal=task.goal,
+                        result=result)  # fmt: skip
+        reason = refusal_reason(task.seq)
+        if reason is not None:
+            self.refused_commands += 1
+            if s.refusals.refused(f"goal{task.goal}", reason, now):
+                phrase = s.refusals.blocked(now)
+                self._event("WARN", f"uav{s.sysid}: {phrase}: unavailable, its goal goes to another UAV",
+                            kind="refused", sysid=s.sysid, goal=task.goal, result=reason)  # fmt: skip
+                s.task = None
+                self._pending.append(f"uav{s.sysid}:refused")
+                return
         seq = task.seq
         snap = s.last_snapshot or s.est.snapshot(now)
         if getattr(seq, "failed_step_name", None) in ("takeoff", "arm") and snap.landed is False:
