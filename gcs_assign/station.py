@@ -146,7 +146,9 @@ class Station:
         self.decisions: list[Decision] = []
         self.decision_sim: list[float] = []
         self.mission_log: list[tuple[int, int, list[Any]]] = []  # (sysid, goal, items) of every mission sent
-        self.uploads = {"ok": 0, "failed": 0, "retried": 0, "held": 0, "sent": 0}
+        # ok / failed / launch_failed: launch sequences that ended started / in their upload / in a later command
+        # (the mission is on board); sent: MISSION_COUNTs started; held: read back and found already on board
+        self.uploads = {"ok": 0, "failed": 0, "launch_failed": 0, "retried": 0, "held": 0, "sent": 0}
         self.refused_commands = 0  # commands and uploads the vehicles refused (COMMAND_ACK / MISSION_ACK errors)
         self.achievements: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
@@ -912,8 +914,8 @@ class Station:
         result = "ok" if ok else (task.seq.error or "failed")
         if ok:
             self.uploads["ok"] += 1
-        elif upload_failed:
-            self.uploads["failed"] += 1
+        else:
+            self.uploads["failed" if upload_failed else "launch_failed"] += 1
         if self.runlog is not None:
             self.runlog.log_upload(s.sysid, task.goal, len(task.items), result, retries)
         self._journal("upload", sysid=s.sysid, goal=task.goal, result=result, attempt=task.attempts, held=held)

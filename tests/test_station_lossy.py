@@ -27,8 +27,8 @@ def _check(res, st) -> None:
     assert rejected["malformed"] > 0  # the corruption really reached the station, and was dropped
     # every mission the station started was either acknowledged or reported failed: nothing half-done
     s = summarise(res["rrd"])
-    assert len(s["uploads"]) == st.uploads["ok"] + st.uploads["failed"]
-    assert sum(u["result"] != "ok" for u in s["uploads"]) == st.uploads["failed"]
+    assert len(s["uploads"]) == st.uploads["ok"] + st.uploads["failed"] + st.uploads["launch_failed"]
+    assert sum(u["result"] != "ok" for u in s["uploads"]) == st.uploads["failed"] + st.uploads["launch_failed"]
     for slot in st.vehicles.values():
         assert slot.task is None or slot.task.seq.state in ("done", "failed") or slot.task.kind == "rtl"
 
