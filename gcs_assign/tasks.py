@@ -70,6 +70,7 @@ class EnsureMission:
         self.held = False
         self.uploaded = False
         self.current: MissionUpload | MissionDownload | None = None
+        self.phase = "idle"  # "read back" | "upload"
 
     @property
     def finished(self) -> bool:
@@ -81,11 +82,13 @@ class EnsureMission:
         self.state = "running"
         if self.make_download is not None:
             self.current = self.make_download()
+            self.phase = "read back"
             return self.current.start(now)
         return self._upload(now)
 
     def _upload(self, now: float) -> list[Any]:
         self.current = self.make_upload()
+        self.phase = "upload"
         self.uploaded = True
         if self.on_upload is not None:
             self.on_upload()
@@ -96,7 +99,7 @@ class EnsureMission:
         if cur is None or not cur.finished:
             return out
         self.retries = getattr(cur, "retries", 0)
-        if isinstance(cur, MissionDownload):
+        if self.phase == "read back":
             if cur.state == "done" and same_mission(cur.items, self.items, self.ignore_first):
                 self.held = True
                 self.state, self.result = "done", "HELD"
