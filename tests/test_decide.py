@@ -64,3 +64,17 @@ def test_decide_passes_state_and_reports_changes() -> None:
     assert d.preferences == ("goal2", "goal1")
     assert d.bids[0]["goal2"] == -1.0 and d.bids[0]["continue"] == -100.0
     assert d.inputs()["uavs"][1]["fault"] == 12
+
+
+def test_cause_limiter_bounds_each_cause_per_window_holds_the_rest_and_never_holds_start() -> None:
+    from gcs_assign.decide import CauseLimiter
+
+    lim = CauseLimiter(per_cause=3, total=5, window_s=60.0)
+    admitted = [lim.admit(["uav1:range"], float(t))[0] for t in range(10)]
+    assert sum(1 for a in admitted if a) == 3 and lim.held_count["uav1:range"] == 7
+    allowed, held = lim.admit(["uav1:range", "uav2:fault", "start"], 10.0)
+    assert allowed == ["uav2:fault", "start"] and held == ["uav1:range"]
+    assert lim.admit(["uav1:range"], 60.5)[0] == ["uav1:range"]  # the first one left the window
+    for t in range(5):  # the total bound holds other causes too
+        lim.admit([f"goal{t}:operator"], 61.0 + t)
+    assert lim.admit(["uav3:region"], 66.0) == ([], ["uav3:region"])

@@ -221,3 +221,37 @@ def test_per_vehicle_override_and_faults_table() -> None:
     ctl = dict(m.faults.control)
     assert ctl["PROPULSION"] == "unstabilizable" and "YAW_POSITION" not in ctl
     assert ctl["MOTOR_OUTPUTS"] == "unstabilizable"
+
+
+def test_camera_declared_per_vehicle_and_streams_table() -> None:
+    m = parse_mission(BASE, "m.toml")
+    assert all(v.camera == 100 and not v.camera_declared for v in m.vehicles)  # today's files: unchanged
+    assert dict(m.streams.rates)["GLOBAL_POSITION_INT"] == 4.0 and m.streams.request
+    text = BASE.replace("[[vehicles]]\nsysid = 1\n", '[[vehicles]]\nsysid = 1\ncamera = "none"\n', 1)
+    text = text.replace("[[vehicles]]\nsysid = 7\n", "[[vehicles]]\nsysid = 7\ncamera = 101\n", 1)
+    text += "\n[streams]\nSYS_STATUS = 5.0\nEXTENDED_SYS_STATE = 0\nstale_after_s = 8.0\n"
+    m2 = parse_mission(text, "m.toml")
+    assert (m2.vehicles[0].camera, m2.vehicles[0].camera_declared) == (None, True)
+    assert (m2.vehicles[1].camera, m2.vehicles[1].camera_declared) == (101, True)
+    rates = dict(m2.streams.rates)
+    assert rates["SYS_STATUS"] == 5.0 and "EXTENDED_SYS_STATE" not in rates and m2.streams.stale_after_s == 8.0
+
+
+@pytest.mark.parametrize(
+    ("add", "field", "why"),
+    [
+        ('camera = "nothing"', "vehicles[0].camera", 'must be "none" or a MAVLink camera compid'),
+        ("camera = 0", "vehicles[0].camera", "compid 1..255"),
+        ("[streams]\nFOO_BAR = 1.0", "streams.FOO_BAR", "unknown key"),
+        ("[streams]\nSYS_STATUS = -1", "streams.SYS_STATUS", "must be >= 0"),
+        ("[streams]\nstale_after_s = 0", "streams.stale_after_s", "must be > 0"),
+    ],
+)
+def test_camera_and_streams_errors_name_the_field(add: str, field: str, why: str) -> None:
+    if add.startswith("[streams]"):
+        text = BASE + "\n" + add + "\n"
+    else:
+        text = BASE.replace("[[vehicles]]\nsysid = 1\n", f"[[vehicles]]\nsysid = 1\n{add}\n", 1)
+    msg = _err(text)
+    assert msg.startswith(f"m.toml: {field}: "), msg
+    assert why in msg, msg
