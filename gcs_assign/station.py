@@ -93,6 +93,7 @@ class VehicleSlot:
     reboot_at: float | None = None  # station time of the last reboot, for the swap check
     blocked: str | None = None  # the station-side reason it cannot take a task (last detection pass)
     camera_addr: Addr | None = None  # a camera speaking from its own source address
+    camera_warned: bool = False
 
 
 class Station:
@@ -599,6 +600,10 @@ class Station:
             prev = s.last_snapshot
             s.last_snapshot = snap
             self._watch_vehicle(s, snap, now)
+            if not s.camera_warned and s.est.camera_never_heard(now):
+                s.camera_warned = True
+                self._event("WARN", f"uav{s.sysid}: no camera heard: counted as having none (declare camera = "
+                            '"none" in the mission file, or its compid to require one)', kind="warning")  # fmt: skip
             blocked = self._blocked(s, snap, now)
             if (blocked is None) != (s.blocked is None):
                 self._pending.append(f"uav{s.sysid}:available")

@@ -139,10 +139,12 @@ def test_camera_missing_failed_or_stale() -> None:
     v = VehicleEstimate(M, 1)
     for r in (hb(), sys_status(), batt(), pos(0.0, 0.0)):
         v.ingest(r, 0.0)
-    assert v.fault_index(4.9) == 1  # grace period after the first heartbeat
+    assert v.fault_index(4.9) == 1
     v.ingest(hb(), 5.0)
-    assert v.fault_index(5.1) == 10  # never heard the camera: failed
+    # not declared and never heard: a camera it never had does not fail (issue 12), but it is flagged
+    assert v.fault_index(5.1) == 1 and v.camera_never_heard(5.1) and not v.camera_never_heard(4.9)
     v.ingest(cam(), 6.0)
+    assert not v.camera_never_heard(6.0)
     assert v.fault_index(6.0) == 1
     v.ingest(cam(mav.MAV_STATE_CRITICAL), 7.0)
     assert v.fault_index(7.0) == 10
@@ -151,6 +153,23 @@ def test_camera_missing_failed_or_stale() -> None:
     v.ingest(cam(mav.MAV_STATE_ACTIVE), 8.0)
     assert v.fault_index(8.0) == 1
     assert v.fault_index(13.1) == 10  # camera silent for > 5 s
+
+
+def test_a_declared_camera_never_heard_fails_and_camera_none_never_does() -> None:
+    import importlib.resources
+
+    from gcs_assign.mission import parse_mission
+
+    base = importlib.resources.files("gcs_assign").joinpath("missions/paper.toml").read_text()
+    for decl, at_6s in (("camera = 100", 10), ('camera = "none"', 1)):
+        m = parse_mission(base.replace("[vehicle_defaults]\n", f"[vehicle_defaults]\n{decl}\n"), "c.toml")
+        v = VehicleEstimate(m, 1)
+        for r in (hb(), sys_status(), batt(), pos(0.0, 0.0)):
+            v.ingest(r, 0.0)
+        assert v.fault_index(4.9) == 1  # grace period after the first heartbeat
+        assert v.fault_index(6.0) == at_6s, decl
+        v.ingest(cam(mav.MAV_STATE_CRITICAL), 6.5)
+        assert v.fault_index(6.5) == (10 if decl == "camera = 100" else 1)  # a camera it does not have: ignored
 
 
 def test_sensor_faults_flow_into_the_index() -> None:

@@ -260,10 +260,15 @@ def test_a_vehicle_declared_without_camera_is_not_sent_to_service() -> None:
     rig.run(12.0)  # past the 5 s camera timeout
     assert rig.vehicle(1)["fault_index"] == 1 and rig.vehicle(2)["fault_index"] == 1
     assert rig.st.assignment == (1, 2)
-    # the same copters under today's default (a camera compid 100 expected) count as camera-failed
+    # not declared at all: a camera never heard is no failure either, but the operator is told
     rig2 = Rig(mission_text(), [Copter(1, 5001, streams_on=True), Copter(2, 5002, streams_on=True)])
-    rig2.run(12.0)
-    assert rig2.vehicle(1)["fault_index"] == 10
+    rig2.run(7.0)
+    assert rig2.vehicle(1)["fault_index"] == 1
+    assert any("no camera heard" in e["text"] for e in rig2.st.events)
+    # declared (camera = 100) and silent: the camera failed (index + 9), the vehicle is not sent out
+    rig3 = Rig(mission_text("camera = 100"), [Copter(1, 5001, streams_on=True), Copter(2, 5002, streams_on=True)])
+    rig3.run(7.0)
+    assert rig3.vehicle(1)["fault_index"] == 10
 
 
 def test_a_camera_on_its_own_address_is_the_vehicles_camera_not_an_impostor() -> None:

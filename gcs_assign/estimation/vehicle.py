@@ -267,17 +267,29 @@ class VehicleEstimate:
         return v.camera is not None and compid == v.camera
 
     def camera_ok(self, now_wall: float) -> bool:
-        """Camera heartbeat fresh and not CRITICAL/EMERGENCY; before any, a grace of camera_timeout_s. A vehicle
-        declared without a camera (camera = "none") has nothing to fail: always True."""
-        if self.vehicle.camera is None and self.vehicle.camera_declared:
+        """Camera heartbeat fresh and not CRITICAL/EMERGENCY. A vehicle never sent to service for a component it
+        never had: declared without one (camera = "none"), always True; not declared and never heard, True too
+        (`camera_never_heard` tells); a declared compid never heard fails after camera_timeout_s of grace."""
+        v = self.vehicle
+        if v.camera is None and v.camera_declared:
             return True
         if self.camera_last_wall is None:
-            if self.first_heartbeat_wall is None:
+            if self.first_heartbeat_wall is None or not v.camera_declared:
                 return True
             return now_wall - self.first_heartbeat_wall <= self.cam_timeout
         if now_wall - self.camera_last_wall > self.cam_timeout:
             return False
         return not self.fault_map.camera_failed_state(self.camera_status)
+
+    def camera_never_heard(self, now_wall: float) -> bool:
+        """True when a camera is expected by default (not declared) but none spoke within camera_timeout_s."""
+        first = self.first_heartbeat_wall
+        return (
+            not self.vehicle.camera_declared
+            and self.camera_last_wall is None
+            and first is not None
+            and now_wall - first > self.cam_timeout
+        )
 
     def fault_index(self, now_wall: float) -> int | None:
         """Fault index 1..18 from the last SYS_STATUS and the camera; None before any SYS_STATUS."""
