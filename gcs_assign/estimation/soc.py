@@ -20,9 +20,10 @@ after battery_remaining); when both pass and the intermediate estimate needs no 
 one filterpy update with a 2-row H and diagonal R, which is the same posterior as the two scalar
 updates in a row (up to float rounding), otherwise they are applied one after the other.
 Disagreeing sources: when the voltage's SOC and battery_remaining of the same message differ by more than
-`disagree` for `disagree_count` messages in a row (ArduPilot SITL's plain frame holds 12.6 V while
+`disagree` (0.3) for `disagree_count` (5) messages in a row (ArduPilot SITL's plain frame holds 12.6 V while
 battery_remaining falls), the voltage is set aside (`voltage_trusted` False, `voltage_ignored` counts) until
-they agree again for `agree_count` messages; and a run of gated-out voltages never re-initialises the filter
+they agree again for `agree_count` (10) messages (a trust that flipped per message would make the estimate
+jump between the two equilibria); and a run of gated-out voltages never re-initialises the filter
 while battery_remaining is arriving. So the estimate follows the autopilot's own figure instead of flipping
 between the two.
 """
@@ -113,8 +114,8 @@ class SocFilter:
         holdoff_s: float = 5.0,
         gate_sigma: float = 5.0,
         gate_count: int = 3,
-        disagree: float = 0.2,
-        disagree_count: int = 3,
+        disagree: float = 0.3,
+        disagree_count: int = 5,
         agree_count: int = 10,
     ) -> None:
         if not (capacity_mah > 0 and cells >= 1 and internal_resistance_ohm >= 0):
@@ -238,7 +239,7 @@ class SocFilter:
                 self._disagree_run = 0
                 if self._agree_run >= self.agree_count:
                     self.voltage_trusted = True
-        if not self.voltage_trusted or self._disagree_run > 0:
+        if not self.voltage_trusted:
             self.voltage_ignored += 1
             return False
         return True
