@@ -409,3 +409,20 @@ def test_a_vehicle_that_denies_every_mission_is_marked_refused_and_its_goal_goes
     n = len(c1.sent_of("MISSION_COUNT"))
     assert 4 <= n <= 6, n
     assert rig.st.refused_commands == n
+
+
+# ----------------------------------------------------------------------------- 5. no decision storm
+
+
+def test_a_flapping_input_cannot_cause_a_decision_storm() -> None:
+    c1, c2 = Copter(1, 5001), Copter(2, 5002)
+    rig = Rig(mission_text('camera = "none"'), [c1, c2])
+    rig.run(6.0)
+    assert c1.armed
+    n0 = len(rig.st.decisions)
+    for i in range(120):  # GPS fix flapping every 0.5 s for 60 s: fault index 1 <-> 2
+        c1.fix_type = 1 if i % 2 else 3
+        rig.run(0.5)
+    caused = [d for d in rig.st.decisions[n0:] if "uav1:fault" in d.trigger]
+    assert 3 <= len(caused) <= 7, len(caused)  # 6 per 60 s (+1 as the window slides)
+    assert any(e["kind"] == "warning" and e.get("cause") == "uav1:fault" for e in rig.st.events)
