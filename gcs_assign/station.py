@@ -225,7 +225,8 @@ class Station:
 
     def _event(self, level: str, text: str, kind: str = "info", **data: Any) -> None:
         """Record one station event. `kind` names what happened for listeners: decision, goal, upload,
-        upload_failed, vehicle_lost, vehicle_back, fault, refused, warning, info (docs/station.md)."""
+        upload_failed, vehicle_lost, vehicle_back, fault, refused, failsafe, stranded, swap_wait, charged,
+        warning, info (docs/station.md "Events")."""
         ev = {"sim": self.sim_time, "level": level, "kind": kind, "text": text, **data}
         self.events.append(ev)
         log.log(logging.WARNING if level in ("WARN", "ERROR") else logging.INFO, text)
