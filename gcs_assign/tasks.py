@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from gcs_assign.mavlink.link import mavlink
 from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionItem, MissionUpload
 
 REFUSE_REPEAT = 3
@@ -25,14 +26,25 @@ REFUSE_BACKOFF_CAP_S = 300.0
 REFUSE_MAX_MARKS = 6
 
 
+# A frame and its deprecated _INT twin mean the same (ArduPilot answers a download with the plain ones).
+_SAME_FRAME = {
+    mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
+
+
 def same_mission(held: list[MissionItem], wanted: list[Any], ignore_first: bool = True) -> bool:
-    """True if a downloaded mission is the one wanted: same commands, frames, params and positions (1e-7 deg ints
-    within 2, altitude within 0.1 m); item 0 ignored when `ignore_first` (ArduPilot's home)."""
+    """True if a downloaded mission is the one wanted: same commands, frames (an _INT frame equals its plain twin),
+    params and positions (1e-7 deg ints within 2, altitude within 0.1 m); item 0 ignored when `ignore_first`
+    (ArduPilot's home)."""
     if len(held) != len(wanted):
         return False
     start = 1 if ignore_first else 0
     for a, b in zip(held[start:], wanted[start:], strict=True):
-        if a.command != b.command or a.frame != b.frame or a.autocontinue != b.autocontinue:
+        if a.command != b.command or a.autocontinue != b.autocontinue:
+            return False
+        if _SAME_FRAME.get(a.frame, a.frame) != _SAME_FRAME.get(b.frame, b.frame):
             return False
         if abs(a.x - b.x) > 2 or abs(a.y - b.y) > 2 or abs(a.z - b.z) > 0.1:
             return False

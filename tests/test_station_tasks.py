@@ -69,6 +69,13 @@ def test_same_mission_ignores_item_zero_and_rounding_but_not_a_moved_waypoint() 
     moved = MissionItem(a[2].command, a[2].frame, x=a[2].x + 100, y=a[2].y, z=a[2].z)
     assert not same_mission([a[0], a[1], moved, *a[3:]], a)
     assert not same_mission(a[:-1], a)
+    from dataclasses import replace
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    plain = [a[0], *(replace(it, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT) for it in a[1:])]
+    assert same_mission(plain, a)  # ArduPilot answers with the plain frame for an _INT one
+    assert not same_mission([a[0], *(replace(it, frame=mav.MAV_FRAME_GLOBAL) for it in a[1:])], a)
 
 
 class _Transfer:
