@@ -129,6 +129,10 @@ class Station:
                 heartbeat_timeout_s=mission.link.heartbeat_timeout_s,
             )
         self.limiter = CauseLimiter()
+        # the limiter's clock: advances at the faster of the station clock and the vehicles' simulated clock, so a
+        # sped-up simulation is bounded per simulated minute and a stalled one still per wall minute
+        self._mission_clock = 0.0
+        self._clock_last: tuple[float, float] | None = None
         self._held: list[str] = []  # decision causes held by the limiter, admitted when its window has room
         self._side: list[tuple[int, int, Any]] = []  # camera frames from their own address (see _accept)
         self.sysids = tuple(mission.sysids)
@@ -344,6 +348,7 @@ class Station:
             for ev in self.goals.tick(self.sim_time):
                 self._goal_event(ev)
             self._detect(now)
+            self._advance_mission_clock(now)
             if (self._pending or self._held) and self._can_decide(now):
                 self._admit_and_decide(now)
             self._log_vehicles(now)
@@ -352,7 +357,7 @@ class Station:
         """Decide on the pending causes the limiter admits; the others wait for room (docs/station.md)."""
         causes = list(dict.fromkeys([*self._held, *self._pending]))
         self._pending.clear()
-        allowed, held = self.limiter.admit(causes, now)
+        allowed, held = self.limiter.admit(causes, self._mission_clock)
         for c in held:
             if c not in self._held:
                 self._event("WARN", f"decisions caused by {c} exceed {self.limiter.per_cause} per "
@@ -361,6 +366,14 @@ class Station:
         self._held = held
         if allowed:
             self._decide(",".join(allowed), now)
+
+    def _advance_mission_clock(self, now: float) -> None:
+        sim = self.sim_time
+        if self._clock_last is not None:
+            d_wall = max(0.0, now - self._clock_last[0])
+            d_sim = min(5.0, max(0.0, sim - self._clock_last[1]))  # a reboot or a newcomer's boot time is no jump
+            self._mission_clock += max(d_wall, d_sim)
+        self._clock_last = (now, sim)
 
     def _send(self, s: VehicleSlot, msgs: list[Any]) -> None:
         if msgs:
