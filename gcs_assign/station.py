@@ -47,6 +47,7 @@ SWAP_GRACE_S = 5.0  # landed at base for a charge without a charger reporting CH
 SWAP_FULL_SOC = 0.9  # a pack at least this full after a reboot at base, or risen to it while landed, was swapped
 SWAP_RISE = 0.2  # ... having risen by at least this much from the lowest SOC seen while landed at base
 REBOOT_SWAP_WINDOW_S = 30.0  # after a reboot at base, how long the first SOC may take to show a full pack
+READINESS_MESSAGES = ("GPS_RAW_INT", "EKF_STATUS_REPORT")  # asked for: a landed vehicle waits for the first
 READBACK_RETRIES = 2  # a mission read-back (before a re-upload) gives up early: the upload is the fallback
 
 
@@ -545,8 +546,12 @@ class Station:
             return refused
         if s.waiting_swap:
             return "waiting for battery swap"
-        if snap.not_ready is not None and snap.landed is not False:
-            return f"not ready: {snap.not_ready}"
+        if snap.landed is not False:
+            if snap.not_ready is not None:
+                return f"not ready: {snap.not_ready}"
+            for name in READINESS_MESSAGES:  # not judged ready on inputs it has not sent yet
+                if s.streams is not None and s.streams.awaiting(name, now):
+                    return f"not ready: waiting for {name}"
         return None
 
     def _state(self, s: VehicleSlot, snap: EstimateSnapshot, now: float) -> str:

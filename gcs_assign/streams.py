@@ -83,6 +83,21 @@ class StreamRequester:
         """True while SET_MESSAGE_INTERVAL requests are in flight."""
         return self._tracker is not None or bool(self._queue)
 
+    def awaiting(self, msg_name: str, now: float) -> bool:
+        """True while the first `msg_name` is still to be expected: asked for, never seen, not given up, and the
+        request round is running or ended less than stale_after_s ago (1 s when the vehicle answered UNSUPPORTED
+        and REQUEST_DATA_STREAM was the fallback). Readiness waits for it: a vehicle is not judged ready on
+        the inputs it has not sent yet."""
+        if not self.config.request or msg_name not in self.rates or msg_name in self.given_up:
+            return False
+        if msg_name in self.last_seen:
+            return False
+        if self.rounds == 0 or self.busy:
+            return self.rounds > 0
+        assert self._round_done_at is not None
+        grace = 1.0 if msg_name in self.fallback else self.config.stale_after_s
+        return now - self._round_done_at < grace
+
     def wanted(self) -> list[str]:
         """Messages asked for and not given up."""
         return [m for m in self.rates if m not in self.given_up]

@@ -77,6 +77,7 @@ class Copter:
         self.fix_type = 3
         self.ekf_flags = EKF_GOOD
         self.prearm_ok = True
+        self.send_ekf = True
         self.soc = 95
         self.north_m = 0.5
         self.mission: list = []
@@ -104,8 +105,9 @@ class Copter:
                 ap.battery_status_encode(0, 1, 3, 3000, [4100] * 4 + [65535] * 6, 0, -1, -1, self.soc),
                 ap.global_position_int_encode(self.boot_ms, lat, lon, 584000, 30000 if self.armed else 0, 0, 0, 0, 0),
                 ap.gps_raw_int_encode(self.boot_ms * 1000, self.fix_type, lat, lon, 584000, 120, 200, 0, 0, 10),
-                ap.ekf_status_report_encode(self.ekf_flags, 0.1, 0.1, 0.1, 0.1, 0),
             ]
+            if self.send_ekf:
+                out.append(ap.ekf_status_report_encode(self.ekf_flags, 0.1, 0.1, 0.1, 0.1, 0))
         frames = [m.pack(ap) for m in out]
         for t in self.texts:
             frames.append(ap.statustext_encode(M.MAV_SEVERITY_CRITICAL, t.encode()).pack(ap))
@@ -308,6 +310,18 @@ def test_no_launch_before_the_vehicle_is_ready_to_arm() -> None:
     rig.run(4.0)
     assert rig.vehicle(1)["ready"] is True and c1.sent_of("COMMAND_LONG", M.MAV_CMD_COMPONENT_ARM_DISARM)
     assert rig.st.assignment[0] > 0
+
+
+def test_a_vehicle_is_not_judged_ready_before_its_ekf_report_arrives() -> None:
+    c1, c2 = Copter(1, 5001), Copter(2, 5002)
+    c1.send_ekf = False  # real ArduCopter: the EKF report comes a moment after the first streams
+    rig = Rig(mission_text('camera = "none"'), [c1, c2])
+    rig.run(3.0)
+    assert rig.vehicle(1)["state"] == "not ready: waiting for EKF_STATUS_REPORT"
+    assert not c1.sent_of("COMMAND_LONG", M.MAV_CMD_COMPONENT_ARM_DISARM) and rig.st.assignment[0] == 0
+    c1.send_ekf = True
+    rig.run(3.0)
+    assert rig.vehicle(1)["ready"] is True and c1.sent_of("COMMAND_LONG", M.MAV_CMD_COMPONENT_ARM_DISARM)
 
 
 def test_a_refused_arm_keeps_the_mission_and_is_retried_without_uploading_again() -> None:
