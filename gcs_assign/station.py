@@ -953,9 +953,12 @@ class Station:
             self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}",
                         kind="upload_failed", sysid=s.sysid, goal=task.goal, result=result)  # fmt: skip
         else:  # the mission is on board; a command of the launch was refused or unanswered
+            h = s.est.health
+            seen = (f"fix_type {h.fix_type}, EKF flags {'-' if h.ekf_flags is None else hex(h.ekf_flags)}, "
+                    f"PREARM_CHECK {'-' if h.prearm_ok is None else h.prearm_ok}")  # fmt: skip
             self._event("WARN", f"uav{s.sysid}: goal {task.goal} launch stopped (attempt {task.attempts}), mission "
-                        f"kept on board: {result}", kind="refused", sysid=s.sysid, goal=task.goal,
-                        result=result)  # fmt: skip
+                        f"kept on board: {result} (it had reported {seen})", kind="refused", sysid=s.sysid,
+                        goal=task.goal, result=result)  # fmt: skip
         reason = refusal_reason(task.seq)
         if reason is not None:
             self.refused_commands += 1
