@@ -21,12 +21,13 @@ from gcs_assign.geo import LocalFrame, distance_to_polygon, point_in_polygon, po
 PRIORITY_VALUES: dict[str, int] = {"none": 0, "low": 1, "high": 2}
 DEFAULT_CAMERA_COMPID = 100  # MAV_COMP_ID_CAMERA
 # [streams]: message -> rate in Hz the station asks each vehicle for (docs/estimation.md). HEARTBEAT comes anyway.
+# Asked for in this order: the readiness inputs first, so that they are flowing by the time the estimate is ready.
 DEFAULT_STREAM_RATES: dict[str, float] = {
+    "EKF_STATUS_REPORT": 1.0,
+    "GPS_RAW_INT": 1.0,
     "SYS_STATUS": 2.0,
     "BATTERY_STATUS": 1.0,
     "GLOBAL_POSITION_INT": 4.0,
-    "GPS_RAW_INT": 1.0,
-    "EKF_STATUS_REPORT": 1.0,
     "MISSION_CURRENT": 1.0,
     "EXTENDED_SYS_STATE": 1.0,
 }

@@ -65,6 +65,7 @@ class StreamRequester:
         self.last_seen: dict[str, float] = {}
         self.last_heartbeat: float | None = None
         self.fallback: set[str] = set()  # asked for with REQUEST_DATA_STREAM
+        self.accepted_at: dict[str, float] = {}  # SET_MESSAGE_INTERVAL accepted, by message
         self.given_up: set[str] = set()
         self.rounds_missing: dict[str, int] = {}
         self.rounds = 0  # request rounds started
@@ -84,19 +85,13 @@ class StreamRequester:
         return self._tracker is not None or bool(self._queue)
 
     def awaiting(self, msg_name: str, now: float) -> bool:
-        """True while the first `msg_name` is still to be expected: asked for, never seen, not given up, and the
-        request round is running or ended less than stale_after_s ago (1 s when the vehicle answered UNSUPPORTED
-        and REQUEST_DATA_STREAM was the fallback). Readiness waits for it: a vehicle is not judged ready on
-        the inputs it has not sent yet."""
-        if not self.config.request or msg_name not in self.rates or msg_name in self.given_up:
+        """True while the first `msg_name` is still to be expected: the vehicle accepted its interval (so it has
+        it) less than stale_after_s ago and it has not arrived yet. Readiness waits for it: a vehicle is not judged
+        ready on inputs it has promised and not sent yet; one that refused or never answered is not waited for."""
+        t = self.accepted_at.get(msg_name)
+        if t is None or msg_name in self.last_seen or msg_name in self.given_up:
             return False
-        if msg_name in self.last_seen:
-            return False
-        if self.rounds == 0 or self.busy:
-            return self.rounds > 0
-        assert self._round_done_at is not None
-        grace = 1.0 if msg_name in self.fallback else self.config.stale_after_s
-        return now - self._round_done_at < grace
+        return now - t < self.config.stale_after_s
 
     def wanted(self) -> list[str]:
         """Messages asked for and not given up."""
@@ -125,6 +120,8 @@ class StreamRequester:
     def on_reboot(self, now: float) -> list[Any]:
         """time_boot_ms went back: the vehicle forgot every interval it was given."""
         self.fallback.clear()
+        self.accepted_at.clear()
+        self.last_seen.clear()
         self.given_up.clear()
         self.rounds_missing.clear()
         self._backoff = self.config.stale_after_s
@@ -180,6 +177,7 @@ class StreamRequester:
         if t.state == "done":
             self._acked_any = True
             self.fallback.discard(name)
+            self.accepted_at[name] = now
         elif t.result in REFUSED or t.result is None:
             self.fallback.add(name)
             if t.result == "TIMEOUT" and not self._acked_any:

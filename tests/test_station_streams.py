@@ -111,13 +111,13 @@ def test_reboot_and_heartbeat_after_link_loss_start_new_rounds_and_request_false
     assert quiet.on_heartbeat(0.0) == [] and quiet.tick(100.0) == []
 
 
-def test_awaiting_a_first_message_ends_when_it_comes_or_after_the_grace() -> None:
+def test_awaiting_a_first_message_only_once_accepted_and_until_it_comes_or_the_grace_ends() -> None:
     r = _req(StreamConfig(rates=(("GPS_RAW_INT", 1.0), ("EKF_STATUS_REPORT", 1.0)), stale_after_s=5.0))
-    assert not r.awaiting("GPS_RAW_INT", 0.0)  # nothing asked yet
     r.on_heartbeat(0.0)
-    assert r.awaiting("GPS_RAW_INT", 0.0) and not r.awaiting("SYS_STATUS", 0.0)
+    assert not r.awaiting("GPS_RAW_INT", 0.0)  # asked, not yet accepted: nothing promised
     r.on_message(_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_ACCEPTED), 0.1)
     r.on_message(_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_UNSUPPORTED), 0.2)
-    r.seen("GPS_RAW_INT", 0.5)
-    assert not r.awaiting("GPS_RAW_INT", 0.5)
-    assert r.awaiting("EKF_STATUS_REPORT", 1.0) and not r.awaiting("EKF_STATUS_REPORT", 1.3)  # UNSUPPORTED: 1 s
+    assert r.awaiting("GPS_RAW_INT", 0.5) and not r.awaiting("EKF_STATUS_REPORT", 0.5)  # refused: not awaited
+    assert not r.awaiting("GPS_RAW_INT", 5.2)  # promised but not sent within the grace
+    r.seen("GPS_RAW_INT", 1.0)
+    assert not r.awaiting("GPS_RAW_INT", 1.0)
