@@ -7,6 +7,7 @@ Everything it does is logged to the run log (Rerun) and, when a journal is given
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -22,18 +23,18 @@ from gcs_assign.estimation.vehicle import EstimateSnapshot, VehicleEstimate
 from gcs_assign.goals import PRIORITY_NAMES, GoalBook, GoalEvent
 from gcs_assign.journal import Journal
 from gcs_assign.mavlink.commands import Sequence
-from gcs_assign.mavlink.link import Addr, FrameInfo, Link
+from gcs_assign.mavlink.link import FrameInfo, Link
 from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionUpload
 from gcs_assign.mission import Mission
 from gcs_assign.streams import StreamRequester
 from gcs_assign.sweep import lawnmower
-from gcs_assign.tasks import EnsureMission, RefusalBook, refusal_reason, same_mission
+from gcs_assign.tasks import EnsureMission, RefusalBook, refusal_reason
 
 log = logging.getLogger("gcs_assign.station")
 
 TASK_MSGS = frozenset(
     {"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT",
-     "MISSION_ITEM", "COMMAND_ACK"}
+     "MISSION_ITEM", "COMMAND_ACK", "MISSION_CURRENT"}
 )  # fmt: skip
 READY_GRACE_S = 10.0  # decide without a vehicle that has not reported all its telemetry after this long
 RETRY_BACKOFF_S = 3.0  # wait before retrying a failed mission upload / command sequence
@@ -93,7 +94,6 @@ class VehicleSlot:
     min_soc_at_base: float | None = None  # lowest SOC while landed at base (a rise means a swap)
     reboot_at: float | None = None  # station time of the last reboot, for the swap check
     blocked: str | None = None  # the station-side reason it cannot take a task (last detection pass)
-    camera_addr: Addr | None = None  # a camera speaking from its own source address
     camera_warned: bool = False
 
 
@@ -135,7 +135,6 @@ class Station:
         self._mission_clock = 0.0
         self._clock_last: tuple[float, float] | None = None
         self._held: list[str] = []  # decision causes held by the limiter, admitted when its window has room
-        self._side: list[tuple[int, int, Any]] = []  # camera frames from their own address (see _accept)
         self.sysids = tuple(mission.sysids)
         g = mission.goals
         self.goals = GoalBook(
@@ -167,6 +166,9 @@ class Station:
         self._link_logged = -math.inf
         self._first_decision_done = False
         self.link.accept = self._accept
+        for v in mission.vehicles:  # a declared camera may speak from its own address (a companion computer)
+            if v.camera is not None and v.camera != 1:
+                self.link.allow_component_address(v.sysid, v.camera)
         self._resumed = False
         self._reread: set[int] = set()  # sysids whose mission in flight is re-read after a restart
         if journal is not None:
@@ -185,26 +187,10 @@ class Station:
     # ------------------------------------------------------------------ link filter
 
     def _accept(self, info: FrameInfo) -> bool | str:
-        """Only the mission's sysids may talk to the station; other senders are counted and ignored.
-
-        A vehicle's declared camera compid may speak from its own source address (a companion computer): its
-        first such address is remembered and its frames are handled by the station here, outside the Link's
-        one-address-per-sysid pinning (so it neither pins the sysid nor raises an address conflict); the Link
-        counts them as rejected "camera_own_address". Any other compid from a second address is the Link's
-        business (a conflict, or a takeover)."""
-        slot = self.vehicles.get(info.sysid)
-        if slot is None:
-            return "unknown_sysid"
-        cam = slot.est.vehicle.camera
-        if cam is None or info.compid != cam or info.addr == info.pinned_addr:
-            return True
-        if slot.camera_addr is None:
-            slot.camera_addr = info.addr
-            self._event("INFO", f"uav{info.sysid}: camera (compid {cam}) on its own address {info.addr}")
-        if info.addr != slot.camera_addr:
-            return "camera_address_conflict"
-        self._side.append((info.sysid, info.compid, info.msg))
-        return "camera_own_address"
+        """Only the mission's sysids may talk to the station; other senders are counted and ignored. A declared
+        camera on its own source address (a companion computer) is allowed by the Link's component pinning
+        (`allow_component_address`, set up in __init__), not here."""
+        return True if info.sysid in self.vehicles else "unknown_sysid"
 
     # ------------------------------------------------------------------ journal
 
@@ -334,12 +320,9 @@ class Station:
         with self.lock:
             for rec in self.link.poll(2000):
                 self._handle(rec.sysid, rec.compid, rec.msg, now)
-            if self._side:
-                side, self._side = self._side, []
-                for sysid, compid, msg in side:
-                    self._handle(sysid, compid, msg, now)
             for ev in self.link.pop_events():
-                self._event("WARN" if ev.kind == "address_conflict" else "INFO", f"link {ev.kind}: {ev.detail}")
+                self._event("WARN" if ev.level == "warning" else "INFO", f"link {ev.kind}: {ev.detail}",
+                            kind="warning" if ev.level == "warning" else "info")  # fmt: skip
             self.link.tick(now)
             for slot in self.vehicles.values():
                 if slot.streams is not None:
@@ -414,6 +397,9 @@ class Station:
                 slot.boot_s = vs
             if isinstance(reading, telemetry.Heartbeat) and reading.kind == "autopilot":
                 slot.autopilot = for_heartbeat(reading.autopilot)
+                mode = slot.autopilot.mode_name(reading.mav_type, reading.base_mode, reading.custom_mode)
+                if mode != reading.mode:  # the dialect names the mode (telemetry knows ArduCopter's table only)
+                    reading = dataclasses.replace(reading, mode=mode)
                 if streams is not None:
                     self._send(slot, streams.on_heartbeat(now))
                 slot.est.ingest(reading, now, vs)
@@ -747,7 +733,8 @@ class Station:
             return  # already on its way home, or waiting to retry
         snap = s.last_snapshot or s.est.snapshot(now)
         own = s.autopilot.failsafe_modes
-        flying = snap.landed is False and snap.mode not in ("RTL", "LAND") and snap.mode not in own and not s.failsafe
+        going_home = snap.mode in s.autopilot.returning_modes or snap.mode in own
+        flying = snap.landed is False and not going_home and not s.failsafe
         # Landed at base and wanting serv/charge: RTL there is the request (docs/station.md). Never for a vehicle
         # landed elsewhere (RTL would fly it home from the field) or one already waiting for a battery swap.
         at_base_request = (
@@ -778,19 +765,18 @@ class Station:
     def _start_goal(self, s: VehicleSlot, goal: int, now: float, attempts: int = 1) -> None:
         items, last, airborne = self._sweep_items(s, goal, now)
         gcs = {"gcs_sysid": self.link.sysid, "gcs_compid": self.link.compid}
-        ignore_first = s.autopilot.name == "ardupilot"  # ArduPilot replaces item 0 with its home
 
         def on_upload() -> None:
             self.mission_log.append((s.sysid, goal, items))
             self.uploads["sent"] += 1
 
         # Read the vehicle's mission back first only when it may hold this one already (we sent or saw it).
-        check = s.onboard is not None and same_mission(s.onboard, items, ignore_first)
+        check = s.onboard is not None and s.autopilot.same_mission(s.onboard, items)
         ensure = EnsureMission(
             items,
             lambda: MissionUpload(s.sysid, 1, items, **gcs),
             (lambda: MissionDownload(s.sysid, 1, max_retries=READBACK_RETRIES, **gcs)) if check else None,
-            ignore_first=ignore_first,
+            same=s.autopilot.same_mission,
             on_upload=on_upload,
         )
         seq = s.autopilot.launch_sequence(

@@ -17,42 +17,13 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from gcs_assign.mavlink.link import mavlink
-from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionItem, MissionUpload
+from gcs_assign.autopilot.ardupilot import ARDUPILOT
+from gcs_assign.mavlink.mission_transfer import MissionDownload, MissionUpload
 
 REFUSE_REPEAT = 3
 REFUSE_BACKOFF_S = 20.0
 REFUSE_BACKOFF_CAP_S = 300.0
 REFUSE_MAX_MARKS = 6
-
-
-# A frame and its deprecated _INT twin mean the same (ArduPilot answers a download with the plain ones).
-_SAME_FRAME = {
-    mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-}
-
-
-def same_mission(held: list[MissionItem], wanted: list[Any], ignore_first: bool = True) -> bool:
-    """True if a downloaded mission is the one wanted: same commands, frames (an _INT frame equals its plain twin),
-    params and positions (1e-7 deg ints within 2, altitude within 0.1 m); item 0 ignored when `ignore_first`
-    (ArduPilot's home)."""
-    if len(held) != len(wanted):
-        return False
-    start = 1 if ignore_first else 0
-    for a, b in zip(held[start:], wanted[start:], strict=True):
-        if a.command != b.command or a.autocontinue != b.autocontinue:
-            return False
-        if _SAME_FRAME.get(a.frame, a.frame) != _SAME_FRAME.get(b.frame, b.frame):
-            return False
-        if abs(a.x - b.x) > 2 or abs(a.y - b.y) > 2 or abs(a.z - b.z) > 0.1:
-            return False
-        for p in ("param1", "param2", "param3", "param4"):
-            pa, pb = getattr(a, p), getattr(b, p)
-            if not (pa == pb or (math.isnan(pa) and math.isnan(pb)) or abs(pa - pb) <= 1e-3):
-                return False
-    return True
 
 
 class EnsureMission:
@@ -67,13 +38,13 @@ class EnsureMission:
         make_upload: Callable[[], MissionUpload],
         make_download: Callable[[], MissionDownload] | None = None,
         *,
-        ignore_first: bool = True,
+        same: Callable[[list[Any], list[Any]], bool] = ARDUPILOT.same_mission,
         on_upload: Callable[[], None] | None = None,
     ) -> None:
         self.name = "upload"
         self.items = items
         self.make_upload, self.make_download = make_upload, make_download
-        self.ignore_first = ignore_first
+        self.same = same  # the dialect's comparison of a read-back with the planned items
         self.on_upload = on_upload
         self.state = "idle"
         self.error: str | None = None
@@ -112,7 +83,7 @@ class EnsureMission:
             return out
         self.retries = getattr(cur, "retries", 0)
         if self.phase == "read back":
-            if cur.state == "done" and same_mission(cur.items, self.items, self.ignore_first):
+            if cur.state == "done" and self.same(cur.items, self.items):
                 self.held = True
                 self.state, self.result = "done", "HELD"
                 return out

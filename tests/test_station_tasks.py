@@ -8,7 +8,7 @@ import os
 os.environ.setdefault("MAVLINK20", "1")
 
 from gcs_assign.mavlink.mission_transfer import MissionItem, waypoint_items
-from gcs_assign.tasks import EnsureMission, RefusalBook, refusal_reason, same_mission
+from gcs_assign.tasks import EnsureMission, RefusalBook, refusal_reason
 
 
 def test_refusals_mark_after_three_in_a_row_then_back_off_exponentially_capped_and_bounded() -> None:
@@ -56,26 +56,6 @@ def test_refusal_reasons_are_the_vehicles_answers_not_timeouts() -> None:
 def _items() -> list[MissionItem]:
     return waypoint_items((-35.36, 149.16, 0.0), [(-35.361, 149.161, 30.0), (-35.362, 149.162, 30.0)], 30.0,
                           takeoff=True)  # fmt: skip
-
-
-def test_same_mission_ignores_item_zero_and_rounding_but_not_a_moved_waypoint() -> None:
-    a = _items()
-    home = MissionItem(a[0].command, a[0].frame, x=a[0].x + 5000, y=a[0].y - 3000, z=584.0)
-    assert same_mission([home, *a[1:]], a)
-    assert not same_mission([home, *a[1:]], a, ignore_first=False)
-    nudged = MissionItem(a[2].command, a[2].frame, a[2].param1, a[2].param2, a[2].param3, a[2].param4,
-                         a[2].x + 1, a[2].y, a[2].z + 0.05)  # fmt: skip
-    assert same_mission([a[0], a[1], nudged, *a[3:]], a)
-    moved = MissionItem(a[2].command, a[2].frame, x=a[2].x + 100, y=a[2].y, z=a[2].z)
-    assert not same_mission([a[0], a[1], moved, *a[3:]], a)
-    assert not same_mission(a[:-1], a)
-    from dataclasses import replace
-
-    from pymavlink.dialects.v20 import ardupilotmega as mav
-
-    plain = [a[0], *(replace(it, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT) for it in a[1:])]
-    assert same_mission(plain, a)  # ArduPilot answers with the plain frame for an _INT one
-    assert not same_mission([a[0], *(replace(it, frame=mav.MAV_FRAME_GLOBAL) for it in a[1:])], a)
 
 
 class _Transfer:
