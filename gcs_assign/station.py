@@ -643,7 +643,9 @@ class Station:
             return False  # a restarted station first learns what the vehicles are flying
         if self._first_decision_done:
             return True
-        if all(s.est.ready() for s in self.vehicles.values()):
+        # The first decision waits until every vehicle has reported its state and may be armed (a booting
+        # ArduCopter refuses arming for ~40 simulated s): deciding earlier only assigns nothing and decides again.
+        if all(s.est.ready() and s.est.not_ready(now) is None for s in self.vehicles.values()):
             return True
         return now - self.started > READY_GRACE_S and any(s.est.ready() for s in self.vehicles.values())
 
