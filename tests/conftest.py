@@ -1,0 +1,74 @@
+"""Shared pytest setup: the `sitl` marker's skip logic and the fixtures that start real ArduCopter SITL."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests/sitl_harness.py importable from any rootdir
+
+import sitl_harness  # noqa: E402
+
+SITL_DIR = sitl_harness.find_sitl_dir()
+SITL_SKIP = sitl_harness.skip_reason(SITL_DIR)
+SITL_BUDGET_S = 600.0  # all SITL tests together (issue 12 item 9): the watchdog of each fleet ends at this bound
+_SITL_USED = {"wall_s": 0.0}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Skip every test marked `sitl` with a clear reason when the binary is not there."""
+    if SITL_SKIP is None:
+        return
+    mark = pytest.mark.skip(reason=SITL_SKIP)
+    for item in items:
+        if item.get_closest_marker("sitl") is not None:
+            item.add_marker(mark)
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """Say how much wall time the SITL instances used (the issue bounds it at 10 minutes)."""
+    if _SITL_USED["wall_s"] > 0:
+        terminalreporter.write_line(
+            f"sitl: instances ran {_SITL_USED['wall_s']:.0f} s wall in all (budget {SITL_BUDGET_S:.0f} s)"
+        )
+
+
+@pytest.fixture(scope="session")
+def sitl_dir() -> Path:
+    """The folder holding arducopter, copter.parm and quad10ah.json (skips when absent)."""
+    if SITL_SKIP is not None or SITL_DIR is None:
+        pytest.skip(SITL_SKIP or "no SITL")
+    return SITL_DIR
+
+
+def _remaining() -> float:
+    return SITL_BUDGET_S - _SITL_USED["wall_s"]
+
+
+@pytest.fixture
+def sitl_fleet(sitl_dir: Path, tmp_path: Path) -> Iterator[Callable[..., sitl_harness.SitlFleet]]:
+    """A factory: `sitl_fleet(n, speedup=5, max_wall_s=...)` starts n instances (sysid 1..n) sending to one UDP
+    port; every instance is ended by pid when the test ends, passes or fails, or when its bound passes."""
+    started: list[sitl_harness.SitlFleet] = []
+
+    def make(n: int, *, speedup: float = 5.0, max_wall_s: float = 300.0, **kwargs: object) -> sitl_harness.SitlFleet:
+        left = _remaining()
+        if left < 30:
+            pytest.fail(f"SITL wall budget of {SITL_BUDGET_S:.0f} s used up")
+        f = sitl_harness.SitlFleet(
+            n, sitl_dir=sitl_dir, speedup=speedup, max_wall_s=min(max_wall_s, left), root=tmp_path, keep=True,
+            **kwargs,
+        )
+        started.append(f)
+        f.start()
+        return f
+
+    yield make
+    for f in started:
+        f.stop()
+        if f.t0:
+            _SITL_USED["wall_s"] += time.monotonic() - f.t0
