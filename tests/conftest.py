@@ -11,7 +11,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests/sitl_harness.py importable from any rootdir
 
-import sitl_harness  # noqa: E402
+import sitl_harness
 
 SITL_DIR = sitl_harness.find_sitl_dir()
 SITL_SKIP = sitl_harness.skip_reason(SITL_DIR)
@@ -60,7 +60,12 @@ def sitl_fleet(sitl_dir: Path, tmp_path: Path) -> Iterator[Callable[..., sitl_ha
         if left < 30:
             pytest.fail(f"SITL wall budget of {SITL_BUDGET_S:.0f} s used up")
         f = sitl_harness.SitlFleet(
-            n, sitl_dir=sitl_dir, speedup=speedup, max_wall_s=min(max_wall_s, left), root=tmp_path, keep=True,
+            n,
+            sitl_dir=sitl_dir,
+            speedup=speedup,
+            max_wall_s=min(max_wall_s, left),
+            root=tmp_path,
+            keep=True,
             **kwargs,
         )
         started.append(f)

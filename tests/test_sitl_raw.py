@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import Counter
 
@@ -54,7 +55,7 @@ def test_streams_off_until_set_message_interval(sitl_fleet) -> None:
             assert after[name] >= 5, f"{name} not streamed after the request: {dict(after)}"
         # 2 Hz in simulated time: GLOBAL_POSITION_INT.time_boot_ms steps by about 500 ms.
         boots = [m.time_boot_ms for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
-        steps = sorted(b - a for a, b in zip(boots, boots[1:], strict=False))
+        steps = sorted(b - a for a, b in itertools.pairwise(boots))
         median = steps[len(steps) // 2]
         print(f"GLOBAL_POSITION_INT median step {median} ms simulated over {len(boots)} messages")
         assert 400 <= median <= 600, steps
