@@ -77,3 +77,24 @@ def sitl_fleet(sitl_dir: Path, tmp_path: Path) -> Iterator[Callable[..., sitl_ha
         f.stop()
         if f.t0:
             _SITL_USED["wall_s"] += time.monotonic() - f.t0
+
+
+@pytest.fixture(scope="session")
+def sitl_policies(sitl_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A policy cache directory holding the paper model solved once (`GCS_ASSIGN_CACHE` for station processes);
+    $GCS_ASSIGN_CACHE itself when set, so that a developer's cache is reused."""
+    import os
+
+    from gcs_assign.mission import default_mission
+    from gcs_assign.provision import obtain_policies
+
+    env = os.environ.get("GCS_ASSIGN_CACHE")
+    cache = Path(env) if env else tmp_path_factory.mktemp("sitl-policies")
+    old = os.environ.get("GCS_ASSIGN_CACHE")
+    os.environ["GCS_ASSIGN_CACHE"] = str(cache)
+    try:
+        obtain_policies(default_mission(), progress=None, say=lambda s: None)
+    finally:
+        if old is None:
+            os.environ.pop("GCS_ASSIGN_CACHE", None)
+    return cache
