@@ -81,6 +81,20 @@ def sitl_fleet(sitl_dir: Path, tmp_path: Path) -> Iterator[Callable[..., sitl_ha
 
 @pytest.fixture(scope="session")
 def sitl_policies(sitl_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """See _solve_once."""
+    return _solve_once(tmp_path_factory)[0]
+
+
+@pytest.fixture(scope="session")
+def sitl_policy(sitl_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> object:
+    """The paper model's solved policies (every SITL mission variant uses the paper preset)."""
+    return _solve_once(tmp_path_factory)[1]
+
+
+_SOLVED: list[tuple[Path, object]] = []
+
+
+def _solve_once(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     """A policy cache directory holding the paper model solved once (`GCS_ASSIGN_CACHE` for station processes);
     $GCS_ASSIGN_CACHE itself when set, so that a developer's cache is reused."""
     import os
@@ -88,13 +102,15 @@ def sitl_policies(sitl_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> P
     from gcs_assign.mission import default_mission
     from gcs_assign.provision import obtain_policies
 
-    env = os.environ.get("GCS_ASSIGN_CACHE")
-    cache = Path(env) if env else tmp_path_factory.mktemp("sitl-policies")
+    if _SOLVED:
+        return _SOLVED[0]
     old = os.environ.get("GCS_ASSIGN_CACHE")
+    cache = Path(old) if old else tmp_path_factory.mktemp("sitl-policies")
     os.environ["GCS_ASSIGN_CACHE"] = str(cache)
     try:
-        obtain_policies(default_mission(), progress=None, say=lambda s: None)
+        policy = obtain_policies(default_mission(), progress=None, say=lambda s: None)
     finally:
         if old is None:
             os.environ.pop("GCS_ASSIGN_CACHE", None)
-    return cache
+    _SOLVED.append((cache, policy))
+    return cache, policy

@@ -336,6 +336,50 @@ class SideChannel:
         self.conn.close()
 
 
+class CameraStandIn:
+    """A MAVLink camera component (compid 100 of the vehicle's sysid) on the instance's TCP SERIAL1: heartbeats
+    MAV_TYPE_CAMERA once a wall second with `system_status` (set it to MAV_STATE_CRITICAL to fail it);
+    ArduPilot routes them to the station's link."""
+
+    def __init__(self, inst: SitlInstance, compid: int = 100, serial: int = 1, timeout_s: float = 10.0) -> None:
+        self.inst = inst
+        self.system_status = mavutil.mavlink.MAV_STATE_ACTIVE
+        self.sent = 0
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.conn = mavutil.mavlink_connection(
+                    f"tcp:127.0.0.1:{inst.tcp_port(serial)}", source_system=inst.sysid, source_component=compid,
+                    autoreconnect=False, retries=0,
+                )  # fmt: skip
+                break
+            except OSError:
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.3)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="camera-stand-in", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            with contextlib.suppress(OSError):
+                self.conn.mav.heartbeat_send(
+                    mavutil.mavlink.MAV_TYPE_CAMERA, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, self.system_status
+                )
+                self.sent += 1
+            with contextlib.suppress(Exception):
+                while self.conn.recv_msg() is not None:  # drain what the autopilot routes to us
+                    pass
+            self._stop.wait(1.0)
+
+    def close(self) -> None:
+        """Stop heartbeating and close the connection."""
+        self._stop.set()
+        self._thread.join(5.0)
+        self.conn.close()
+
+
 def wait_for(cond: Callable[[], Any], timeout_s: float, step: Callable[[], None] | None = None,
              period_s: float = 0.05) -> Any:  # fmt: skip
     """Call `step` (if given) until `cond()` is truthy or `timeout_s` wall seconds pass; returns cond's last value."""
@@ -347,3 +391,144 @@ def wait_for(cond: Callable[[], Any], timeout_s: float, step: Callable[[], None]
         if v or time.monotonic() >= deadline:
             return v
         time.sleep(period_s)
+
+
+# ---------------------------------------------------------------------------- the station in-process
+
+
+class StationRun:
+    """A Station on `connect` in this process, with its events printed (sim and wall seconds) and kept, and the
+    figures every scenario reports: simulated and wall seconds, decisions, uploads and refused commands."""
+
+    def __init__(
+        self,
+        mission: Any,
+        policy: Any,
+        connect: str,
+        *,
+        verbose: bool = True,
+        label: str = "",
+        link_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        from gcs_assign.mavlink.link import Link
+        from gcs_assign.station import Station
+
+        self.link = Link(connect, sysid=254, compid=191, **(link_kwargs or {}))
+        self.station = Station(mission, policy, self.link)
+        self.t0 = time.monotonic()
+        self.verbose = verbose
+        self.label = label
+        self.station.listeners.append(self._print)
+
+    def _print(self, ev: dict[str, Any]) -> None:
+        if self.verbose:
+            print(f"  [{time.monotonic() - self.t0:6.1f} s wall {ev['sim']:7.1f} s sim] {ev['kind']:<12} {ev['text']}")
+
+    @property
+    def wall_s(self) -> float:
+        """Wall seconds since the station started."""
+        return time.monotonic() - self.t0
+
+    def step_until(self, cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+        """Step the station until `cond()` is truthy; fails with the status and the last events after `timeout_s`."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.station.step()
+            v = cond()
+            if v:
+                return v
+            if time.monotonic() >= deadline:
+                tail = "\n".join(f"    {e['sim']:.0f} {e['kind']} {e['text']}" for e in self.station.events[-25:])
+                raise AssertionError(f"{self.label}: not within {timeout_s:.0f} s wall: {what}\n"
+                                     f"  vehicles {self.vehicles()}\n  last events:\n{tail}")  # fmt: skip
+            time.sleep(0.01)
+
+    def run_for(self, wall_s: float) -> None:
+        """Step the station for `wall_s` wall seconds."""
+        deadline = time.monotonic() + wall_s
+        while time.monotonic() < deadline:
+            self.station.step()
+            time.sleep(0.01)
+
+    def vehicles(self) -> dict[str, Any]:
+        """Per vehicle: soc, fault index, assignment, available, state (from Station.status())."""
+        st = self.station.status()
+        return {k: {"soc": None if v["soc"] is None else round(v["soc"], 3), "fault": v["fault_index"],
+                    "assignment": v["assignment"], "available": v["available"], "state": v.get("state"),
+                    "mode": v.get("mode")}
+                for k, v in st["vehicles"].items()}  # fmt: skip
+
+    def kinds(self, kind: str, sysid: int | None = None) -> list[dict[str, Any]]:
+        """The station's events of one kind (and one vehicle)."""
+        return [e for e in self.station.events if e["kind"] == kind and (sysid is None or e.get("sysid") == sysid)]
+
+    def summary(self) -> dict[str, Any]:
+        """Simulated and wall seconds, decisions, uploads, refused commands, goals."""
+        st = self.station
+        return {
+            "sim_s": round(st.sim_time, 1),
+            "wall_s": round(self.wall_s, 1),
+            "decisions": len(st.decisions),
+            "uploads": st.uploads.get("ok", 0),
+            "upload_counts": dict(st.uploads),
+            "refused": getattr(st, "refused_commands", None),
+            "refused_events": len(self.kinds("refused")) + len(self.kinds("upload_failed")),
+            "goals": list(st.goals.priorities),
+            "achieved": list(st.goals.achieved_count),
+        }
+
+    def report(self) -> dict[str, Any]:
+        """Print the summary line (pytest -s shows it) and return it."""
+        s = self.summary()
+        print(f"{self.label}: {s['sim_s']:.0f} s simulated, {s['wall_s']:.0f} s wall, {s['decisions']} decisions, "
+              f"{s['uploads']} uploads {s['upload_counts']}, refused commands {s['refused']} "
+              f"({s['refused_events']} refusal events); goals {s['goals']} achieved {s['achieved']}")  # fmt: skip
+        return s
+
+    def close(self) -> None:
+        """Close the link."""
+        self.link.close()
+
+
+# ---------------------------------------------------------------------------- mission variants
+
+CMAC_TOML = Path(__file__).resolve().parents[1] / "gcs_assign" / "missions" / "cmac.toml"
+
+
+def cmac_text(
+    *,
+    cell_m: float | None = None,
+    priorities: tuple[str, str, str] | None = None,
+    camera: str | int | None = None,
+    vehicle: dict[str, float] | None = None,
+) -> str:
+    """gcs_assign/missions/cmac.toml with a few keys changed for a scenario (same paper model, so same policy)."""
+    import re
+
+    text = CMAC_TOML.read_text()
+
+    def sub(pattern: str, repl: str) -> None:
+        nonlocal text
+        text, n = re.subn(pattern, repl, text, count=1, flags=re.MULTILINE)
+        if n != 1:
+            raise ValueError(f"cmac.toml has no {pattern!r}")
+
+    if cell_m is not None:
+        sub(r"^cell_m = .*$", f"cell_m = {float(cell_m)}")
+    if priorities is not None:
+        parts = text.split("[[goals]]")
+        for j, p in enumerate(priorities, start=1):
+            parts[j] = re.sub(r'priority = "\w+"', f'priority = "{p}"', parts[j], count=1)
+        text = "[[goals]]".join(parts)
+    if camera is not None:
+        sub(r'^camera = "none"$', f"camera = {camera if isinstance(camera, int) else repr(camera)}")
+    for key, value in (vehicle or {}).items():
+        sub(rf"^{key} = .*$", f"{key} = {float(value)}")
+    return text
+
+
+def cmac_mission(**changes: Any) -> Any:
+    """The parsed mission of `cmac_text(**changes)`."""
+    from gcs_assign.mission import parse_mission
+
+    return parse_mission(cmac_text(**changes), file="cmac-variant.toml")
