@@ -113,6 +113,8 @@ class SitlInstance:
     sitl_dir: Path
     home: tuple[float, float, float, float] = CMAC_HOME
     extra_args: list[str] = field(default_factory=list)
+    model_json: str | None = None  # frame model file text instead of quad10ah.json's (e.g. a smaller pack)
+    params: dict[str, float] = field(default_factory=dict)  # extra defaults, in a params file after copter.parm
     proc: subprocess.Popen[bytes] | None = None
     starts: int = 0
     started_at: float = 0.0
@@ -134,6 +136,7 @@ class SitlInstance:
     def command(self) -> list[str]:
         """The exact command line (run in `workdir`)."""
         lat, lon, alt, hdg = self.home
+        defaults = str(self.sitl_dir / DEFAULTS) + (",extra.parm" if self.params else "")
         return [
             str(self.sitl_dir / BINARY),
             "--model", f"+:{FRAME_MODEL}",
@@ -141,7 +144,7 @@ class SitlInstance:
             "-I", str(self.instance),
             "--sysid", str(self.sysid),
             "--home", f"{lat},{lon},{alt:g},{hdg:g}",
-            "--defaults", str(self.sitl_dir / DEFAULTS),
+            "--defaults", defaults,
             "--serial0", self.serial0,
             *self.extra_args,
         ]  # fmt: skip
@@ -151,7 +154,12 @@ class SitlInstance:
         if self.alive:
             raise RuntimeError(f"SITL -I {self.instance} already running (pid {self.pid})")
         self.workdir.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(self.sitl_dir / FRAME_MODEL, self.workdir / FRAME_MODEL)
+        if self.model_json is not None:
+            (self.workdir / FRAME_MODEL).write_text(self.model_json)
+        else:
+            shutil.copyfile(self.sitl_dir / FRAME_MODEL, self.workdir / FRAME_MODEL)
+        if self.params:
+            (self.workdir / "extra.parm").write_text("".join(f"{k} {v:g}\n" for k, v in self.params.items()))
         self.starts += 1
         out = open(self.workdir / f"sitl-{self.starts}.log", "wb")  # noqa: SIM115 - the child owns it
         try:
@@ -216,6 +224,8 @@ class SitlFleet:
         max_wall_s: float = 600.0,
         first_instance: int = 0,
         extra_args: list[str] | None = None,
+        model_json: str | None = None,
+        params: dict[str, float] | None = None,
         root: Path | None = None,
         keep: bool = False,
     ) -> None:
@@ -228,7 +238,8 @@ class SitlFleet:
         self.instances = [
             SitlInstance(
                 instance=num, sysid=i + 1, workdir=self.root / f"I{num}", serial0=f"udpclient:127.0.0.1:{self.port}",
-                speedup=speedup, sitl_dir=sitl_dir, extra_args=list(extra_args or []),
+                speedup=speedup, sitl_dir=sitl_dir, extra_args=list(extra_args or []), model_json=model_json,
+                params=dict(params or {}),
             )
             for i, num in enumerate(numbers)
         ]  # fmt: skip

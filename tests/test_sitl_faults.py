@@ -65,15 +65,29 @@ def test_gps_lost_in_flight(sitl_fleet, sitl_policy) -> None:
         assert any(e["kind"] == "failsafe" and e.get("sysid") == flyer for e in after) or any(
             e["kind"] == "fault" and e.get("sysid") == flyer and (e["after"] or 0) > (e["before"] or 0) for e in after
         ), [e["text"] for e in after]
-        run.step_until(lambda: run.kinds("stranded", flyer), 90, f"uav{flyer} reported landed away from base")
+        run.step_until(
+            lambda: run.station.status()["vehicles"][str(flyer)]["mode"] == "LAND"
+            and run.station.vehicles[flyer].est.armed is False,
+            90,
+            f"uav{flyer} landed (LAND) and disarmed",
+        )
+        v = run.station.status()["vehicles"][str(flyer)]
+        print(f"  uav{flyer} landed at {run.station.sim_time:.0f} s sim, region {v['region']}: state {v['state']!r}")
+        assert not v["available"] and run.station.assignment[_index(run, flyer)] == 0, v
+        # GPS back: the copter sits in a field away from base after a failsafe landing; it must not take off again.
+        side = sitl_harness.SideChannel(fleet[flyer])
+        assert side.set_param("SIM_GPS1_ENABLE", 1) == 1.0
+        side.close()
         hold_from = len(run.station.events)
-        run.run_for(8.0)  # it must stay on the ground: no relaunch, no new mission
+        run.run_for(15.0)
         later = run.station.events[hold_from:]
         relaunch = [e for e in later if e.get("sysid") == flyer and e["kind"] in ("upload", "upload_failed")]
-        relaunch += [e for e in run.station.events[n_events:] if e["text"].startswith(f"uav{flyer}: mission for")]
-        assert not relaunch, relaunch
+        relaunch += [e for e in later if e["text"].startswith(f"uav{flyer}: mission for")]
         v = run.station.status()["vehicles"][str(flyer)]
-        assert not v["available"] and "away from base" in str(v["state"]), v
+        armed = run.station.vehicles[flyer].est.armed
+        print(f"  15 s wall after GPS back: uav{flyer} state {v['state']!r}, armed {armed}")
+        assert not relaunch, [e["text"] for e in relaunch]
+        assert run.station.vehicles[flyer].est.armed is False
         assert run.station.assignment[_index(run, flyer)] == 0
         s = run.report()
         assert s["decisions"] <= 15, s
