@@ -466,7 +466,7 @@ class StationRun:
         st = self.station.status()
         return {k: {"soc": None if v["soc"] is None else round(v["soc"], 3), "fault": v["fault_index"],
                     "assignment": v["assignment"], "available": v["available"], "state": v.get("state"),
-                    "mode": v.get("mode")}
+                    "mode": v.get("mode"), "range": v.get("range_flags"), "preference": v.get("preference")}
                 for k, v in st["vehicles"].items()}  # fmt: skip
 
     def kinds(self, kind: str, sysid: int | None = None) -> list[dict[str, Any]]:
