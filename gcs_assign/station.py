@@ -47,6 +47,7 @@ SWAP_GRACE_S = 5.0  # landed at base for a charge without a charger reporting CH
 SWAP_FULL_SOC = 0.9  # a pack at least this full after a reboot at base, or risen to it while landed, was swapped
 SWAP_RISE = 0.2  # ... having risen by at least this much from the lowest SOC seen while landed at base
 REBOOT_SWAP_WINDOW_S = 30.0  # after a reboot at base, how long the first SOC may take to show a full pack
+READINESS_MESSAGES = ("GPS_RAW_INT", "EKF_STATUS_REPORT")  # asked for: a landed vehicle waits for the first
 READBACK_RETRIES = 2  # a mission read-back (before a re-upload) gives up early: the upload is the fallback
 
 
@@ -93,6 +94,7 @@ class VehicleSlot:
     reboot_at: float | None = None  # station time of the last reboot, for the swap check
     blocked: str | None = None  # the station-side reason it cannot take a task (last detection pass)
     camera_addr: Addr | None = None  # a camera speaking from its own source address
+    camera_warned: bool = False
 
 
 class Station:
@@ -128,6 +130,10 @@ class Station:
                 heartbeat_timeout_s=mission.link.heartbeat_timeout_s,
             )
         self.limiter = CauseLimiter()
+        # the limiter's clock: advances at the faster of the station clock and the vehicles' simulated clock, so a
+        # sped-up simulation is bounded per simulated minute and a stalled one still per wall minute
+        self._mission_clock = 0.0
+        self._clock_last: tuple[float, float] | None = None
         self._held: list[str] = []  # decision causes held by the limiter, admitted when its window has room
         self._side: list[tuple[int, int, Any]] = []  # camera frames from their own address (see _accept)
         self.sysids = tuple(mission.sysids)
@@ -146,7 +152,9 @@ class Station:
         self.decisions: list[Decision] = []
         self.decision_sim: list[float] = []
         self.mission_log: list[tuple[int, int, list[Any]]] = []  # (sysid, goal, items) of every mission sent
-        self.uploads = {"ok": 0, "failed": 0, "retried": 0, "held": 0, "sent": 0}
+        # ok / failed / launch_failed: launch sequences that ended started / in their upload / in a later command
+        # (the mission is on board); sent: MISSION_COUNTs started; held: read back and found already on board
+        self.uploads = {"ok": 0, "failed": 0, "launch_failed": 0, "retried": 0, "held": 0, "sent": 0}
         self.refused_commands = 0  # commands and uploads the vehicles refused (COMMAND_ACK / MISSION_ACK errors)
         self.achievements: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
@@ -222,7 +230,8 @@ class Station:
 
     def _event(self, level: str, text: str, kind: str = "info", **data: Any) -> None:
         """Record one station event. `kind` names what happened for listeners: decision, goal, upload,
-        upload_failed, vehicle_lost, vehicle_back, fault, refused, warning, info (docs/station.md)."""
+        upload_failed, vehicle_lost, vehicle_back, fault, refused, failsafe, stranded, swap_wait, charged,
+        warning, info (docs/station.md "Events")."""
         ev = {"sim": self.sim_time, "level": level, "kind": kind, "text": text, **data}
         self.events.append(ev)
         log.log(logging.WARNING if level in ("WARN", "ERROR") else logging.INFO, text)
@@ -340,6 +349,7 @@ class Station:
             for ev in self.goals.tick(self.sim_time):
                 self._goal_event(ev)
             self._detect(now)
+            self._advance_mission_clock(now)
             if (self._pending or self._held) and self._can_decide(now):
                 self._admit_and_decide(now)
             self._log_vehicles(now)
@@ -348,7 +358,7 @@ class Station:
         """Decide on the pending causes the limiter admits; the others wait for room (docs/station.md)."""
         causes = list(dict.fromkeys([*self._held, *self._pending]))
         self._pending.clear()
-        allowed, held = self.limiter.admit(causes, now)
+        allowed, held = self.limiter.admit(causes, self._mission_clock)
         for c in held:
             if c not in self._held:
                 self._event("WARN", f"decisions caused by {c} exceed {self.limiter.per_cause} per "
@@ -357,6 +367,14 @@ class Station:
         self._held = held
         if allowed:
             self._decide(",".join(allowed), now)
+
+    def _advance_mission_clock(self, now: float) -> None:
+        sim = self.sim_time
+        if self._clock_last is not None:
+            d_wall = max(0.0, now - self._clock_last[0])
+            d_sim = min(5.0, max(0.0, sim - self._clock_last[1]))  # a reboot or a newcomer's boot time is no jump
+            self._mission_clock += max(d_wall, d_sim)
+        self._clock_last = (now, sim)
 
     def _send(self, s: VehicleSlot, msgs: list[Any]) -> None:
         if msgs:
@@ -528,8 +546,12 @@ class Station:
             return refused
         if s.waiting_swap:
             return "waiting for battery swap"
-        if snap.not_ready is not None and snap.landed is not False:
-            return f"not ready: {snap.not_ready}"
+        if snap.landed is not False:
+            if snap.not_ready is not None:
+                return f"not ready: {snap.not_ready}"
+            for name in READINESS_MESSAGES:  # not judged ready on inputs it has not sent yet
+                if s.streams is not None and s.streams.awaiting(name, now):
+                    return f"not ready: waiting for {name}"
         return None
 
     def _state(self, s: VehicleSlot, snap: EstimateSnapshot, now: float) -> str:
@@ -597,6 +619,10 @@ class Station:
             prev = s.last_snapshot
             s.last_snapshot = snap
             self._watch_vehicle(s, snap, now)
+            if not s.camera_warned and s.est.camera_never_heard(now):
+                s.camera_warned = True
+                self._event("WARN", f"uav{s.sysid}: no camera heard: counted as having none (declare camera = "
+                            '"none" in the mission file, or its compid to require one)', kind="warning")  # fmt: skip
             blocked = self._blocked(s, snap, now)
             if (blocked is None) != (s.blocked is None):
                 self._pending.append(f"uav{s.sysid}:available")
@@ -912,8 +938,8 @@ class Station:
         result = "ok" if ok else (task.seq.error or "failed")
         if ok:
             self.uploads["ok"] += 1
-        elif upload_failed:
-            self.uploads["failed"] += 1
+        else:
+            self.uploads["failed" if upload_failed else "launch_failed"] += 1
         if self.runlog is not None:
             self.runlog.log_upload(s.sysid, task.goal, len(task.items), result, retries)
         self._journal("upload", sysid=s.sysid, goal=task.goal, result=result, attempt=task.attempts, held=held)
@@ -927,9 +953,12 @@ class Station:
             self._event("WARN", f"uav{s.sysid}: goal {task.goal} mission failed (attempt {task.attempts}): {result}",
                         kind="upload_failed", sysid=s.sysid, goal=task.goal, result=result)  # fmt: skip
         else:  # the mission is on board; a command of the launch was refused or unanswered
+            h = s.est.health
+            seen = (f"fix_type {h.fix_type}, EKF flags {'-' if h.ekf_flags is None else hex(h.ekf_flags)}, "
+                    f"PREARM_CHECK {'-' if h.prearm_ok is None else h.prearm_ok}")  # fmt: skip
             self._event("WARN", f"uav{s.sysid}: goal {task.goal} launch stopped (attempt {task.attempts}), mission "
-                        f"kept on board: {result}", kind="refused", sysid=s.sysid, goal=task.goal,
-                        result=result)  # fmt: skip
+                        f"kept on board: {result} (it had reported {seen})", kind="refused", sysid=s.sysid,
+                        goal=task.goal, result=result)  # fmt: skip
         reason = refusal_reason(task.seq)
         if reason is not None:
             self.refused_commands += 1

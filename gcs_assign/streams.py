@@ -65,6 +65,7 @@ class StreamRequester:
         self.last_seen: dict[str, float] = {}
         self.last_heartbeat: float | None = None
         self.fallback: set[str] = set()  # asked for with REQUEST_DATA_STREAM
+        self.accepted_at: dict[str, float] = {}  # SET_MESSAGE_INTERVAL accepted, by message
         self.given_up: set[str] = set()
         self.rounds_missing: dict[str, int] = {}
         self.rounds = 0  # request rounds started
@@ -82,6 +83,15 @@ class StreamRequester:
     def busy(self) -> bool:
         """True while SET_MESSAGE_INTERVAL requests are in flight."""
         return self._tracker is not None or bool(self._queue)
+
+    def awaiting(self, msg_name: str, now: float) -> bool:
+        """True while the first `msg_name` is still to be expected: the vehicle accepted its interval (so it has
+        it) less than stale_after_s ago and it has not arrived yet. Readiness waits for it: a vehicle is not judged
+        ready on inputs it has promised and not sent yet; one that refused or never answered is not waited for."""
+        t = self.accepted_at.get(msg_name)
+        if t is None or msg_name in self.last_seen or msg_name in self.given_up:
+            return False
+        return now - t < self.config.stale_after_s
 
     def wanted(self) -> list[str]:
         """Messages asked for and not given up."""
@@ -110,6 +120,8 @@ class StreamRequester:
     def on_reboot(self, now: float) -> list[Any]:
         """time_boot_ms went back: the vehicle forgot every interval it was given."""
         self.fallback.clear()
+        self.accepted_at.clear()
+        self.last_seen.clear()
         self.given_up.clear()
         self.rounds_missing.clear()
         self._backoff = self.config.stale_after_s
@@ -165,6 +177,7 @@ class StreamRequester:
         if t.state == "done":
             self._acked_any = True
             self.fallback.discard(name)
+            self.accepted_at[name] = now
         elif t.result in REFUSED or t.result is None:
             self.fallback.add(name)
             if t.result == "TIMEOUT" and not self._acked_any:
