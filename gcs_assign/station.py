@@ -448,16 +448,18 @@ class Station:
         """A flying vehicle entering a failsafe mode (LAND, RTL, ...) the station did not command chose it itself:
         its fault index is worsened, it is unavailable, and its goal task is dropped (docs/mavlink.md)."""
         fs = s.autopilot.failsafe_modes
-        if after in fs and before not in fs:
-            commanded = s.task is not None and s.task.kind in ("rtl", "land")
-            if commanded or not s.est.armed:
+        # The mode the station's own running task asked for; any other failsafe mode was the vehicle's choice
+        # (a LAND after an EKF failsafe during our RTL is the vehicle's, not ours: seen on real SITL).
+        expected = {"rtl": "RTL", "land": "LAND"}.get(s.task.kind) if s.task is not None else None
+        if after in fs and after != before:
+            if expected == after or not s.est.armed:
                 return
             s.failsafe = after
             s.est.health.failsafe_mode = after
             self._event("WARN", f"uav{s.sysid} entered {after} by itself (failsafe): its goal goes to another UAV",
                         kind="failsafe", sysid=s.sysid, mode=after)  # fmt: skip
             task = s.task
-            if task is not None and task.kind in ("goal", "resume"):
+            if task is not None:  # a goal, or our own way home that the vehicle overrode
                 if task.seq.state == "running":
                     self._send(s, task.seq.cancel(self.clock(), "vehicle in failsafe"))
                 s.task = None
@@ -500,7 +502,9 @@ class Station:
             elif s.min_soc_at_base is not None and soc >= SWAP_FULL_SOC and soc - s.min_soc_at_base >= SWAP_RISE:
                 self._swap_done(s, "battery rose while landed at base")
             return
-        if snap.charging or s.preference != "charge" or self.assignment[s.index] != 0:
+        # Wanting a charge, or drained (no goal in range: the paper's level 1 then prefers "none", not "charge")
+        drained = soc is not None and not any(snap.range_flags)
+        if snap.charging or (s.preference != "charge" and not drained) or self.assignment[s.index] != 0:
             s.swap_wait_since = None
             return
         if s.swap_wait_since is None:

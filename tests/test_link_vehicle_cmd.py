@@ -268,4 +268,7 @@ def test_airborne_retask_sequence():
     veh = AckingVehicle()
     drive(seq, veh)
     assert seq.state == "done", seq.error
-    assert [g[0] for g in veh.got] == [mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, mavlink.MAV_CMD_DO_SET_MODE]
+    # MISSION_START last: ArduCopter leaves a completed mission stopped (real SITL hovered in AUTO without it)
+    assert [g[0] for g in veh.got] == [
+        mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_MISSION_START
+    ]  # fmt: skip

@@ -301,11 +301,13 @@ def test_no_launch_before_the_vehicle_is_ready_to_arm() -> None:
     c1.texts.append("PreArm: Need Position Estimate")
     rig = Rig(mission_text('camera = "none"'), [c1, c2])
     rig.run(6.0)
+    assert rig.st.epoch == 0  # the first decision waits for every vehicle to be armable, up to READY_GRACE_S
+    rig.run(5.0)
     v1 = rig.vehicle(1)
     assert v1["state"] == "not ready: PreArm: Need Position Estimate" and v1["ready"] is False
     assert rig.vehicle(2)["ready"] is True
     assert not c1.sent_of("COMMAND_LONG", M.MAV_CMD_COMPONENT_ARM_DISARM) and not c1.sent_of("MISSION_COUNT")
-    assert rig.st.assignment == (0, 1)  # the ready UAV took the first goal
+    assert rig.st.assignment == (0, 1)  # after the grace the ready UAV took the first goal
     c1.prearm_ok, c1.fix_type, c1.ekf_flags = True, 3, EKF_GOOD
     rig.run(4.0)
     assert rig.vehicle(1)["ready"] is True and c1.sent_of("COMMAND_LONG", M.MAV_CMD_COMPONENT_ARM_DISARM)

@@ -561,7 +561,13 @@ def launch_sequence(
 
     steps: list[Step] = [upload]
     if airborne:
-        steps += [tracker(cmd_set_mission_current(first_item)), tracker(cmd_set_mode("AUTO"))]
+        # MISSION_START too: ArduCopter leaves a completed mission stopped, so a re-tasked copter that finished its
+        # last sweep would hover "in AUTO" without flying the new one (seen on real SITL, docs/sitl.md).
+        steps += [
+            tracker(cmd_set_mission_current(first_item)),
+            tracker(cmd_set_mode("AUTO")),
+            tracker(cmd_mission_start()),
+        ]
     else:
         steps += [
             tracker(cmd_set_mode("GUIDED")),
