@@ -267,3 +267,28 @@ class StationPolicy:
 def all_baselines(pol: Policies) -> list[BatchPolicy]:
     """The MDP and the four baselines of issue 7, in report order."""
     return [MdpPolicy(pol), Greedy(pol.model), Hungarian(pol), fault_blind(pol), battery_blind(pol)]
+
+
+PLANNERS = ("exact", "rollout", "greedy", "hungarian")
+
+
+class PlannerError(RuntimeError):
+    """A planner named on the command line whose module is not installed (one-line message)."""
+
+
+def make_planner(name: str, pol: Policies) -> BatchPolicy:
+    """The planner of `gcs-assign simulate --planner NAME`: exact (the solved MDP), greedy, Hungarian, or
+    rollout (`policies.rollout.RolloutPlanner(pol)`, which implements `policies.simulate.BatchPolicy`)."""
+    if name == "exact":
+        return MdpPolicy(pol, "exact")
+    if name == "greedy":
+        return Greedy(pol.model)
+    if name == "hungarian":
+        return Hungarian(pol)
+    if name == "rollout":
+        try:
+            from policies.rollout import RolloutPlanner  # type: ignore[import-not-found]
+        except ImportError:
+            raise PlannerError("planner 'rollout' needs policies.rollout, which is not installed yet") from None
+        return RolloutPlanner(pol)  # type: ignore[no-any-return]
+    raise PlannerError(f"unknown planner {name!r} (choose from {', '.join(PLANNERS)})")

@@ -148,7 +148,9 @@ def case_world(model: Model, case: int, n: int = 1) -> World:
 
 
 class BatchPolicy(Protocol):
-    """A decision rule for the simulator: per-UAV preferences, then the joint assignment."""
+    """The planner interface: every decision rule implements it (the solved MDP, greedy, Hungarian, and the
+    rollout planner that `policies.rollout.RolloutPlanner(pol: Policies)` must provide for issue 14):
+    per-UAV values and preferences, then the joint assignment of a batch of worlds."""
 
     name: str
 
@@ -161,6 +163,9 @@ class BatchPolicy(Protocol):
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
         """Assignment (N, z) for the world's central states, given every UAV's preference and values."""
         ...
+
+
+Planner = BatchPolicy  # the name `gcs-assign simulate --planner` uses for the same interface
 
 
 def prefs_from_bids(bids: np.ndarray, commitment: np.ndarray, goals: np.ndarray | None, k: int) -> np.ndarray:
