@@ -10,7 +10,6 @@ import os
 import platform
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
@@ -105,10 +104,12 @@ def solve_uav(model: Model, progress: Callable[[int, float], None] | None = None
     )
 
 
-def solve_central(model: Model, progress: Callable[[int, float], None] | None = None) -> LevelSolution:
-    """Solve level 2 (eq. 10-11) and its optimal assignment policy (eq. 12) for every state."""
+def solve_central(
+    model: Model, bids: np.ndarray, progress: Callable[[int, float], None] | None = None
+) -> LevelSolution:
+    """Solve level 2 (eq. 10-11), built from the level-1 bids, and its optimal policy (eq. 12) for every state."""
     t0 = time.perf_counter()
-    cm = build_central(model)
+    cm = build_central(model, bids)
     solver, res = _solve_level("central", cm.mdp, progress)
     seconds = time.perf_counter() - t0
     policy = expand(solver.greedy(res.values), solver.sizes).astype(np.int8)  # eq. 12
@@ -118,21 +119,19 @@ def solve_central(model: Model, progress: Callable[[int, float], None] | None = 
     )
 
 
-def solve_model(model: Model, progress: Progress | None = None, parallel: bool = True) -> dict[str, LevelSolution]:
-    """Solve both levels (independent problems), in two threads when `parallel`."""
+def solve_model(model: Model, progress: Progress | None = None, parallel: bool = False) -> dict[str, LevelSolution]:
+    """Solve level 1, then level 2 from its bids (the central preferences are level 1's, docs/model.md
+    section 4, so the levels are solved in sequence; `parallel` is kept for callers and ignored)."""
 
     def cb(level: str) -> Callable[[int, float], None] | None:
         return None if progress is None else (lambda it, r: progress(level, it, r))
 
+    del parallel
     _check_states("uav", model.n_uav_states)  # fail before any work
     _check_states("central", model.n_central_states)
     with blas_threads(1):
-        if parallel:
-            with ThreadPoolExecutor(max_workers=2) as pool:
-                fu = pool.submit(solve_uav, model, cb("uav"))
-                fc = pool.submit(solve_central, model, cb("central"))
-                return {"uav": fu.result(), "central": fc.result()}
-        return {"uav": solve_uav(model, cb("uav")), "central": solve_central(model, cb("central"))}
+        uav = solve_uav(model, cb("uav"))
+        return {"uav": uav, "central": solve_central(model, uav.bids, cb("central"))}
 
 
 def _sha256(path: Path) -> str:
@@ -153,11 +152,23 @@ def _versions() -> dict[str, str]:
     return out
 
 
+def check_writable(out: Path) -> None:
+    """Refuse an artifact directory that cannot be written, before any solving (one-line ArtifactError)."""
+    if out.exists() and not out.is_dir():
+        raise ArtifactError(f"{out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ArtifactError(f"{out}: cannot write artifact: {exc.strerror or exc}") from None
+
+
 def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = None) -> dict[str, Any]:
     """Solve both levels and write the artifact (bids, values, policies, model.json, manifest.json)."""
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ArtifactError(f"{out}: exists and is not a directory")
+    check_writable(out)
     t0 = time.perf_counter()
     sol = solve_model(model, progress)
     acts = np.array(assignments(model.k, model.z), dtype=np.int8)
@@ -349,17 +360,26 @@ class Policies:
         preferences: Sequence[int],
         available: Sequence[bool],
     ) -> tuple[int, ...]:
-        """Optimal assignment (eq. 12) for the central state; faults are indices 1..18 (classes derived)."""
-        z = self.model.z
+        """Optimal assignment (eq. 12) for the central state (faults are indices 1..18). The central state
+        derives the bids from level 1 at full range, so a UAV whose own preference is `charge` (its range
+        is low) enters it as away charging (docs/model.md section 4); other preferences are not needed."""
+        z, k = self.model.z, self.model.k
         if isinstance(faults, str | bytes) or not isinstance(faults, Sequence | np.ndarray) or len(faults) != z:
             raise StateError(f"faults: expected a list of {z} fault indices 1..18")
-        classes = []
         for i, f in enumerate(faults):
             try:
-                classes.append(model_fault_class(f))
+                model_fault_class(f)
             except ModelError:
                 raise StateError(f"faults[{i}]: {f!r} is not in 1..18") from None
-        s = central_state_index(self.model, goals, assignment, classes, preferences, available)
+        if isinstance(preferences, str | bytes) or not isinstance(preferences, Sequence | np.ndarray):
+            raise StateError(f"preferences: expected a list of {z} preferences 0..{k + 2}")
+        if len(preferences) != z:
+            raise StateError(f"preferences: has {len(preferences)} values, expected {z}")
+        if isinstance(available, str | bytes) or not isinstance(available, Sequence | np.ndarray):
+            raise StateError(f"available: expected a list of {z} booleans")
+        avail = [a and int(p) != k + 1 if isinstance(a, bool | np.bool_) else a
+                 for a, p in zip(available, preferences, strict=False)]  # fmt: skip
+        s = central_state_index(self.model, goals, assignment, [int(f) for f in faults], avail)
         return self.actions[int(self.central_policy[s])]
 
     def query(self, situation: Any) -> dict[str, Any]:

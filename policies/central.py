@@ -1,44 +1,52 @@
-"""Level 2: the central fault-tolerant task-assignment MDP (eq. 19-24) as a factored MDP.
+"""Level 2: the central fault-tolerant task-assignment MDP (eq. 19-24) as a factored MDP, tied to level 1.
+
+State (eq. 19, docs/model.md section 4): goal priorities G, the current assignment A, per UAV its
+availability d_i and fault index f_i (1..18). The bids V are not enumerated: they are *derived*, each
+UAV's level-1 bids (eq. 18) at the level-1 state the central state implies (its fault, the goals, its
+location from its assignment or the base, its commitment from its assignment, full range), so the
+central model's preference of a UAV is level 1's preference by construction (tests check 100 %).
 
 Solver variables group adjacent fields of `policies.spaces.central_space` (indices unchanged):
-g_1..g_k (index 0..k-1, size 3), a = (a_1..a_z) (index k, size (k+1)^z) and per UAV i the triple
-u_i = (d_i, phi_i, p_i) (index k+1+i, size 2*3*(k+3)), u digit = (d * 3 + phi) * (k + 3) + p.
+g_1..g_k (index 0..k-1, size 3), A = (a_1..a_z) (index k, size (k+1)^z) and per UAV i the pair
+u_i = (d_i, f_i) (index k+1+i, size 2 * 18), u digit = d * 18 + (f - 1).
 Decisions: the x proper assignments of eq. 20 then the idle assignment (policies.spaces.assignments).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from policies.config import HEALTHY, Model
+from policies.config import N_FAULTS, Model
 from policies.factored import Factor, FactoredMDP
-from policies.spaces import MixedRadix, assignments, central_groups, central_space
-from policies.uav import class_matrix, priority_chain, pursued_goal_cpt
+from policies.spaces import MixedRadix, assignments, central_groups, central_space, uav_space
+from policies.uav import fault_classes, fault_matrix, priority_chain, pursued_goal_cpt
 
 
 @dataclass
 class CentralModel:
     """Level-2 MDP with its pieces as documented attributes.
 
-    space: the state space (fields g.., a.., d_i, phi_i, p_i).  actions: assignment tuples, idle last.
-    class_chain[phi, phi']: fault-class chain of an available UAV (aggregated level-1 fault matrix).
-    chain: exogenous goal priority chain.  uav_next[mu_i][u, g'..., u']: per-UAV CPT given the UAV's own
-    assignment (0 = none) and the next goal priorities.  achieve_prob[u]: Pr(assigned open goal achieved).
-    h_cost[mu_i][u]: H_i = h1 + h2 + h3 of one UAV (eq. 21).  goal_cost[g]: zeta-free g e^g.  mdp: FactoredMDP.
+    space: the state space (fields g.., a.., d_i, f_i).  actions: assignment tuples, idle last.
+    fault_digit[f - 1]: the per-UAV fault digit of index f (identity, or its block).
+    pref[g..., a, u]: the UAV's level-1 preference 0..k+2 at the implied level-1 state (implied_level1).
+    rank[g..., a, u, o]: Table 2's h2 level (0 argmax, 1 argmax2, 2 otherwise) of option o (0 = no task,
+    j = goal j).  h_cost[mu][g..., a, u]: H_i of one UAV for its next assignment mu (eq. 21 with ours).
+    uav_next[assigned][u, a, g..., u']: per-UAV CPT.  achieve_prob[u]: Pr(assigned open goal achieved).
+    mdp: the FactoredMDP.
     """
 
     model: Model
     space: MixedRadix
     actions: tuple[tuple[int, ...], ...]
-    class_chain: np.ndarray
-    chain: np.ndarray
+    fault_digit: np.ndarray
+    pref: np.ndarray
+    rank: np.ndarray
+    h_cost: tuple[np.ndarray, ...]
     uav_next: tuple[np.ndarray, ...]
     achieve_prob: np.ndarray
-    h_cost: tuple[np.ndarray, ...]
     mdp: FactoredMDP
 
     @property
@@ -46,111 +54,199 @@ class CentralModel:
         """Number of proper assignment choices (eq. 20), without the idle one."""
         return len(self.actions) - 1
 
-    def unpack_u(self, u: int) -> tuple[int, int, int]:
-        """(d, phi, p) of a per-UAV digit."""
-        np_ = self.model.k + 3
-        return u // (3 * np_), (u // np_) % 3, u % np_
+    @property
+    def n_fault_values(self) -> int:
+        """Fault values per UAV: 18 indices, or the number of fault blocks."""
+        return int(self.fault_digit.max()) + 1
 
-    def pack_u(self, d: int, phi: int, p: int) -> int:
-        """Per-UAV digit of (d, phi, p)."""
-        return (d * 3 + phi) * (self.model.k + 3) + p
-
-
-def top_open_goal(goals: Sequence[int], k: int) -> int:
-    """Preference of a healthy free UAV: the open goal of highest priority, lowest index first; else none."""
-    best, best_g = k + 2, 0
-    for j, g in enumerate(goals):
-        if g > best_g:
-            best, best_g = j, g
-    return best
+    def pack_u(self, d: int, f: int) -> int:
+        """Per-UAV digit of (d, fault index f 1..18)."""
+        return d * self.n_fault_values + int(self.fault_digit[f - 1])
 
 
-def preference_rule(p: int, phi: int, goals_next: Sequence[int], k: int) -> int:
-    """Next preference of an available UAV (docs/model.md): serv if faulty, charge until charged, keep an
-    open preferred goal, otherwise the top open goal (or none)."""
-    if phi != HEALTHY:
-        return k  # serv
-    if p == k + 1:
-        return k + 1  # charge
-    if p < k and goals_next[p] != 0:
-        return p
-    return top_open_goal(goals_next, k)
-
-
-def uav_transition(
-    model: Model, class_chain: np.ndarray, d: int, phi: int, p: int, goals_next: Sequence[int], mu: int
-) -> list[tuple[int, int, int, float]]:
-    """Pr((d', phi', p') | d, phi, p, G', own assignment mu) as a list of (d', phi', p', prob) (eq. 24)."""
+def implied_level1(model: Model, goals: tuple[int, ...], a: int, d: int) -> tuple[list[int], int, int]:
+    """The level-1 (range, location, commitment) the central state implies for one UAV: full range; at
+    its assigned goal's region (the base when unassigned or away); committed to its goal while it is open."""
     k = model.k
-    serv, charge, none = k, k + 1, k + 2
-    out: list[tuple[int, int, int, float]] = []
-    away = d == 1 and mu == 0 and p in (serv, charge)
-    if d == 1 and not away:  # flying: the fault class evolves
-        for phi2 in range(3):
-            pr = float(class_chain[phi, phi2])
-            if pr > 0:
-                out.append((1, phi2, preference_rule(p, phi2, goals_next, k), pr))
-    elif away:  # leaves for service or charging: frozen until it is back
-        out.append((0, phi, p, 1.0))
-    else:  # unavailable: back with return_prob, repaired after service, charged after charging
-        ret = model.central.return_prob
-        phi_back = HEALTHY if p == serv else phi
-        p_base = none if p in (serv, charge) else p
-        out.append((1, phi_back, preference_rule(p_base, phi_back, goals_next, k), ret))
-        if ret < 1:
-            out.append((0, phi, p, 1.0 - ret))
+    if d == 0 or a == 0:
+        return [1] * k, model.uav.base_region, 0
+    return [1] * k, model.uav.goal_region[a - 1], a if goals[a - 1] > 0 else 0
+
+
+def option_values(bids: np.ndarray, commitment: np.ndarray, k: int) -> np.ndarray:
+    """Per level-1 state the value of each assignment option o = 0 (no task: the best of serv, charge and,
+    uncommitted, continue) and o = j (goal j, or continue when committed to j): shape (N, k+1)."""
+    v = np.asarray(bids, dtype=np.float64)
+    c = np.asarray(commitment, dtype=np.int64)
+    out = np.empty((len(v), k + 1))
+    out[:, 0] = np.maximum(v[:, k], v[:, k + 1])
+    out[:, 0] = np.where(c == 0, np.maximum(out[:, 0], v[:, k + 2]), out[:, 0])
+    for j in range(k):
+        out[:, j + 1] = np.where(c == j + 1, np.maximum(v[:, j], v[:, k + 2]), v[:, j])
     return out
 
 
-def h_uav(model: Model, d: int, phi: int, p: int, mu: int) -> float:
-    """H of one UAV for its assignment mu (Table 2 h1 + h2 + h3, as resolved in docs/model.md)."""
-    c = model.central
+def option_ranks(options: np.ndarray, pref_option: np.ndarray) -> np.ndarray:
+    """Rank of each option (0 = argmax, 1 = argmax2, 2 = otherwise; Table 2's h2 levels): the argmax is
+    the level-1 preference; argmax2 the best remaining option, ties to the lowest index."""
+    n, m = options.shape
+    rank = np.full((n, m), 2, dtype=np.int64)
+    rows = np.arange(n)
+    rank[rows, pref_option] = 0
+    rest = options.copy()
+    rest[rows, pref_option] = -np.inf
+    best = rest.max(axis=1)
+    from policies.solver import TIE_RTOL
+
+    tol = TIE_RTOL * (1.0 + np.abs(best))
+    second = np.argmax(rest >= (best - tol)[:, None], axis=1)
+    rank[rows, second] = 1
+    return rank
+
+
+def implied_states(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every (G, own assignment a, d, f) of one UAV and the level-1 state it implies (implied_level1):
+    returns (grid (n, k+3) with columns g..., a, d, f; level-1 index; location; commitment)."""
     k = model.k
-    h1 = c.h1[phi] if mu else 0.0
-    # a goal preferred: as preferred (0) / another goal, the argmax2 reading (1) / idle (2);
-    # serv, charge or none preferred: idling is as preferred (0), any goal is "otherwise" (2)
-    level = (0 if mu == p + 1 else 1 if mu else 2) if p < k else (0 if mu == 0 else 2)
-    h2 = c.h2[level]
-    h3 = c.h3 * (1 - d) if mu else 0.0
-    return h1 + h2 + h3
+    grid = np.array(list(np.ndindex(*(3,) * k, k + 1, 2, N_FAULTS)), dtype=np.int64)
+    grid[:, -1] += 1
+    g_all, a_all, d_all, f_all = grid[:, :k], grid[:, k], grid[:, k + 1], grid[:, k + 2]
+    here = (d_all == 1) & (a_all > 0)
+    region = np.array(model.uav.goal_region, dtype=np.int64)
+    loc = np.where(here, region[np.maximum(a_all - 1, 0)], model.uav.base_region)
+    open_a = np.take_along_axis(g_all, np.maximum(a_all - 1, 0)[:, None], axis=1)[:, 0] > 0
+    com = np.where(here & open_a, a_all, 0)
+    vals: dict[str, np.ndarray] = {"f": f_all, "l": loc, "c": com}
+    for j in range(k):
+        vals[f"r{j + 1}"] = np.ones_like(f_all)
+        vals[f"g{j + 1}"] = g_all[:, j]
+    s = np.asarray(uav_space(model).encode(vals), dtype=np.int64)
+    return grid, s, loc, com
 
 
-def build_central(model: Model) -> CentralModel:
-    """Build the level-2 factored MDP (eq. 19-24) of a model."""
+def fault_blocks(model: Model, bids: np.ndarray) -> np.ndarray:
+    """Block 0..B-1 of each fault index 1..18 such that the central model on blocks is the exact lumping
+    of the one on indices: same class, same bids at every implied level-1 state, and fault-matrix rows
+    that send the same mass to every block (refined until stable). For z >= 3, where 18 values per UAV
+    make the cost tensors too large to build (docs/model.md section 4)."""
+    _, s, _, _ = implied_states(model)
+    b = np.asarray(bids, dtype=np.float64)
+    v = b[s].reshape(-1, N_FAULTS, b.shape[1])  # f varies fastest in implied_states
+    key0 = [(int(fault_classes()[f]), *np.round(v[:, f, :].ravel(), 6)) for f in range(N_FAULTS)]
+    block = np.unique(np.array([hash(x) for x in key0]), return_inverse=True)[1].reshape(-1)
+    FM = fault_matrix(model)
+    while True:
+        agg = np.stack([FM[:, block == b].sum(axis=1) for b in range(block.max() + 1)], axis=1)
+        keys = [(int(block[f]), *np.round(agg[f], 9)) for f in range(N_FAULTS)]
+        new = np.unique(np.array([hash(x) for x in keys]), return_inverse=True)[1].reshape(-1)
+        if new.max() == block.max():
+            break
+        block = new
+    # renumber in order of first appearance (block of fault 1 is 0)
+    _, first = np.unique(block, return_index=True)
+    order = np.argsort(first)
+    remap = np.empty_like(order)
+    remap[order] = np.arange(len(order))
+    return remap[block].astype(np.int64)
+
+
+def build_central(model: Model, bids: np.ndarray, blocks: np.ndarray | None = None) -> CentralModel:
+    """Build the level-2 factored MDP (eq. 19-24) of a model from its solved level-1 bids (n x (k+3)).
+
+    `blocks` (fault_blocks): build on fault blocks instead of the 18 indices (exactly lumped; needed for
+    z >= 3); the per-UAV digit is then d * B + block, and `CentralModel.fault_digit` maps an index."""
+    from policies.simulate import prefs_from_bids
+
     k, z = model.k, model.z
-    space = central_space(model)
+    c = model.central
+    bids = np.asarray(bids, dtype=np.float64)
+    if bids.shape != (model.n_uav_states, k + 3):
+        raise ValueError(f"bids: shape {bids.shape}, expected {(model.n_uav_states, k + 3)}")
+    fmap = np.arange(N_FAULTS) if blocks is None else np.asarray(blocks, dtype=np.int64)
+    nf = int(fmap.max()) + 1
+    rep = np.array([int(np.flatnonzero(fmap == b)[0]) + 1 for b in range(nf)])  # representative index
+    space = central_space(model, nf)
     sizes = space.grouped_sizes(central_groups(model))
     m = len(sizes)
     A, U0 = k, k + 1
-    nu = 2 * 3 * (k + 3)
+    nu = 2 * nf
+    na = k + 1
     acts = assignments(k, z)
-    C = class_matrix(model)
-    E = priority_chain(model)
-    cm = CentralModel(model, space, acts, C, E, (), np.zeros(0), (), None)  # type: ignore[arg-type]
+    fcls = fault_classes()[rep - 1]
+    FM0 = fault_matrix(model)
+    FM = np.stack([FM0[rep - 1][:, fmap == b].sum(axis=1) for b in range(nf)], axis=1)  # (nf, nf)
 
-    # eq. 24 per-UAV factor, one table per own assignment value
-    goal_shape = (3,) * k
+    # the level-1 state implied by (G, own assignment a, u = (d, f)), then its preference and option ranks
+    gshape = (3,) * k
+    grid0, s0, _, com0 = implied_states(model)
+    keep = np.isin(grid0[:, k + 2], rep)  # one representative fault index per block
+    grid, s, com = grid0[keep], s0[keep], com0[keep]
+    g_all, a_all, d_all = grid[:, :k], grid[:, k], grid[:, k + 1]
+    f_all = np.searchsorted(rep, grid[:, k + 2]) + 1  # block digit + 1
+    open_a = np.take_along_axis(g_all, np.maximum(a_all - 1, 0)[:, None], axis=1)[:, 0] > 0
+    pref = prefs_from_bids(bids[s], com, g_all, k)  # level 1's preference, exactly as the closed loop reads it
+    pref_option = np.where(pref < k, pref + 1, 0)
+    rank = option_ranks(option_values(bids[s], com, k), pref_option)  # (n, k+1)
+    pshape = (*gshape, na, nu)
+    pref_t = pref.reshape(pshape)
+    rank_t = rank.reshape((*pshape, na))
+
+    # eq. 21, H of one UAV per own next assignment mu: h1 + h2 + h3, plus our switching and achieved costs
+    h1 = np.array(c.h1)[fcls]  # by fault digit
+    healthy = fcls[f_all - 1] == 0
+    h_cost = []
+    for mu in range(na):
+        t = np.array(c.h2)[rank_t[..., mu]]  # h2 with the bids' real argmax / argmax2 (Table 2)
+        if mu:
+            t = t + h1[f_all.reshape(pshape) - 1]
+            t = t + c.h3 * (1 - d_all.reshape(pshape))
+            t = t + c.achieved_cost * (g_all[:, mu - 1] == 0).reshape(pshape)
+        sw = (d_all == 1) & healthy & (a_all > 0) & open_a & (a_all != mu)
+        t = t + c.switch_cost * sw.reshape(pshape)
+        h_cost.append(t)
+
+    # eq. 24 per-UAV factor: fault evolves while available; an unassigned UAV preferring serv/charge leaves;
+    # an away UAV is back with return_prob, repaired and charged (f = 1), else frozen
+    leave_pref = (pref_t == k) | (pref_t == k + 1)  # (g..., a, u)
     uav_next = []
-    for mu in range(k + 1):
-        t = np.zeros((nu, *goal_shape, nu))
-        for u in range(nu):
-            d, phi, p = cm.unpack_u(u)
-            for gn in np.ndindex(*goal_shape):
-                for d2, phi2, p2, pr in uav_transition(model, C, d, phi, p, gn, mu):
-                    t[(u, *gn, cm.pack_u(d2, phi2, p2))] += pr
-        uav_next.append(t)
-    # achievement probability of an open goal assigned to the UAV (eq. 24)
-    ach = np.zeros(nu)
-    scale = {
-        k: model.central.achieve_scale[0],
-        k + 1: model.central.achieve_scale[1],
-        k + 2: model.central.achieve_scale[2],
-    }
-    for u in range(nu):
-        d, phi, p = cm.unpack_u(u)
-        ach[u] = model.goals.achieve[phi] * d * scale.get(p, 1.0)
-    pursued = pursued_goal_cpt(E, ach)  # (g, u, g')
-    h_cost = tuple(np.array([h_uav(model, *cm.unpack_u(u), mu) for u in range(nu)]) for mu in range(k + 1))
+    for assigned in (False, True):
+        t = np.zeros((*gshape, na, nu, nu))
+        for f in range(1, nf + 1):
+            t[..., nf + f - 1, nf : 2 * nf] = FM[f - 1]
+            t[..., f - 1, nf] = c.return_prob  # back healthy (block of fault 1 is 0)
+            t[..., f - 1, f - 1] += 1.0 - c.return_prob
+            if not assigned:
+                lv = leave_pref[..., nf + f - 1]
+                t[..., nf + f - 1, :][lv] = 0.0
+                t[..., nf + f - 1, f - 1][lv] = 1.0
+        # to CPT layout [u, a, g..., u']
+        uav_next.append(np.ascontiguousarray(np.moveaxis(t, (k, k + 1), (1, 0))))
+    ach = np.array(model.goals.achieve)[fcls]
+    ach_u = np.concatenate([np.zeros(nf), ach])  # d = 0: no effect (eq. 24 with d)
+    pursued = pursued_goal_cpt(priority_chain(model), ach_u)  # (g, u, g')
+    E = priority_chain(model)
+
+    # per-UAV cost in full layout (g..., A, u_i): own assignment digit a_i of the joint A
+    a_digits = np.array(list(np.ndindex(*(na,) * z)), dtype=np.int64)  # (na^z, z), a_1 slowest
+    uav_cost = []
+    for i in range(z):
+        per_mu = []
+        for mu in range(na):
+            arr = h_cost[mu][..., a_digits[:, i], :]  # (g..., A, u)
+            shape = [1] * m
+            for j in range(k):
+                shape[j] = 3
+            shape[A] = na**z
+            shape[U0 + i] = nu
+            per_mu.append(arr.reshape(shape))
+        uav_cost.append(per_mu)
+    # the preference CPT's A parent: the UAV's own digit of A, expanded to the joint A axis
+    uav_next_joint = []
+    for i in range(z):
+        per = []
+        for t in uav_next:  # [u, a, g..., u'] -> [u, A, g..., u']
+            per.append(np.ascontiguousarray(t[:, a_digits[:, i]]))
+        uav_next_joint.append(per)
 
     factors: list[tuple[Factor, ...]] = []
     costs: list[np.ndarray] = []
@@ -159,29 +255,27 @@ def build_central(model: Model) -> CentralModel:
         for j in range(k):
             who = [i for i in range(z) if act[i] == j + 1]
             if who:
-                facs.append(Factor(j, pursued, (j, U0 + who[0]), name=f"g{j + 1}: by UAV {who[0]}"))
+                facs.append(Factor(j, pursued, (j, U0 + who[0]), name=f"g{j + 1}: by UAV {who[0] + 1}"))
             else:
                 facs.append(Factor(j, E, (j,), name=f"g{j + 1}: chain"))
         a_index = 0
         for i in range(z):
-            a_index = a_index * (k + 1) + act[i]
+            a_index = a_index * na + act[i]
         facs.append(Factor(A, np.array(a_index), name="a: decision"))
         for i in range(z):
-            facs.append(Factor(U0 + i, uav_next[act[i]], (U0 + i,), tuple(range(k)), name=f"u{i + 1}"))
+            cpt = uav_next_joint[i][1 if act[i] else 0]
+            facs.append(Factor(U0 + i, cpt, (U0 + i, A, *range(k)), name=f"u{i + 1}"))
         factors.append(tuple(facs))
-        # eq. 21, H part (depends on the chosen assignment, docs/model.md)
         cost = np.zeros((1,) * m)
         for i in range(z):
-            shape = [1] * m
-            shape[U0 + i] = nu
-            cost = cost + h_cost[act[i]].reshape(shape)
+            cost = cost + uav_cost[i][act[i]]
         costs.append(cost)
     # eq. 21, goal part: sum_j zeta_j g_j e^{g_j}
     common = np.zeros((1,) * m)
     for j in range(k):
         shape = [1] * m
         shape[j] = 3
-        common = common + model.central.zeta[j] * np.array([g * math.exp(g) for g in range(3)]).reshape(shape)
+        common = common + c.zeta[j] * np.array([g * math.exp(g) for g in range(3)]).reshape(shape)
     mdp = FactoredMDP(
         names=tuple("".join(g) if len(g) == 1 else "(" + ",".join(g) + ")" for g in central_groups(model)),
         sizes=sizes,
@@ -192,5 +286,4 @@ def build_central(model: Model) -> CentralModel:
         gamma=model.gamma,
         threshold=model.threshold,
     )
-    cm.uav_next, cm.achieve_prob, cm.h_cost, cm.mdp = tuple(uav_next), ach, h_cost, mdp
-    return cm
+    return CentralModel(model, space, acts, fmap, pref_t, rank_t, tuple(h_cost), tuple(uav_next), ach_u, mdp)

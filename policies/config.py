@@ -22,6 +22,16 @@ HEALTHY, PARTIAL, SEVERE = 0, 1, 2
 CLASS_NAMES = ("healthy", "partial", "severe")
 N_FAULTS = 18  # eq. 13: Table 1's nine rows, each with the camera working (1..9) or failed (10..18)
 PRESETS = ("paper", "tiny")
+PROFILES = ("paper", "operation")
+# What a profile sets on top of a preset (docs/model.md section 4, "Profiles"): `paper` is Table 2 as the
+# paper's section 4.2 needs it; `operation` (the default of solve/run/demo/simulate) adds our switching
+# cost, never sends a UAV to an achieved goal and does not charge a healthy UAV for having range.
+PROFILE_FIELDS: dict[str, dict[str, Any]] = {
+    "paper": {"profile": "paper", "uav": {"fault_cost": [50, 200, 500]},
+              "central": {"switch_cost": 0.0, "achieved_cost": 0.0}},
+    "operation": {"profile": "operation", "uav": {"fault_cost": [0, 200, 500]},
+                  "central": {"switch_cost": 30.0, "achieved_cost": 1000.0}},
+}  # fmt: skip
 
 
 class ModelError(ValueError):
@@ -89,7 +99,8 @@ class CentralParams:
     h2: tuple[float, float, float]  # preference mismatch: as preferred / second choice / otherwise
     h3: float  # assigning a task to an unavailable UAV
     return_prob: float  # Pr(an unavailable UAV is back next epoch)
-    achieve_scale: tuple[float, float, float]  # achievement factor for a UAV preferring serv / charge / none
+    switch_cost: float  # ours: taking a healthy available UAV off the open goal it is assigned to (0 = paper)
+    achieved_cost: float  # ours: assigning a goal that is already achieved (0 = paper)
 
 
 @dataclass(frozen=True)
@@ -97,6 +108,7 @@ class Model:
     """A complete two-level model (Table 2 parameters plus the choices documented in docs/model.md)."""
 
     name: str
+    profile: str
     k: int
     q: int
     z: int
@@ -111,6 +123,7 @@ class Model:
         """The content that defines the model (everything except its name), as plain JSON-able data."""
         u, f, g, c = self.uav, self.faults, self.goals, self.central
         return {
+            "profile": self.profile,
             "k": self.k,
             "q": self.q,
             "z": self.z,
@@ -142,7 +155,8 @@ class Model:
                 "h2": [float(x) for x in c.h2],
                 "h3": float(c.h3),
                 "return_prob": float(c.return_prob),
-                "achieve_scale": [float(x) for x in c.achieve_scale],
+                "switch_cost": float(c.switch_cost),
+                "achieved_cost": float(c.achieved_cost),
             },
         }
 
@@ -168,7 +182,7 @@ class Model:
     @property
     def n_central_states(self) -> int:
         """Level-2 state count N (eq. 19 under the encoding of docs/model.md)."""
-        return 3**self.k * (self.k + 1) ** self.z * (2 * 3 * (self.k + 3)) ** self.z
+        return 3**self.k * (self.k + 1) ** self.z * (2 * N_FAULTS) ** self.z
 
     @property
     def goal_regions(self) -> tuple[int, ...]:
@@ -243,11 +257,11 @@ def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-_TOP = ("name", "k", "q", "z", "gamma", "threshold", "uav", "faults", "goals", "central")
+_TOP = ("name", "profile", "k", "q", "z", "gamma", "threshold", "uav", "faults", "goals", "central")
 _UAV = ("eta", "delta", "goal_region", "base_region", "search_cost", "base_cost", "idle_cost", "fault_cost")
 _FAULTS = ("healthy_to_partial", "partial_degrade", "degrade_camera", "low_to_camera")
 _GOALS = ("achieve", "priority_chain")
-_CENTRAL = ("zeta", "h1", "h2", "h3", "return_prob", "achieve_scale")
+_CENTRAL = ("zeta", "h1", "h2", "h3", "return_prob", "switch_cost", "achieved_cost")
 
 
 def model_from_dict(data: Mapping[str, Any]) -> Model:
@@ -262,6 +276,9 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
     name = top["name"]
     if not isinstance(name, str) or not name:
         raise ModelError("name", name, "must be a non-empty string")
+    profile = top["profile"]
+    if profile not in PROFILES:
+        raise ModelError("profile", profile, f"unknown profile (choose from {', '.join(PROFILES)})")
     k = _int("k", top["k"], 1, 6)
     q = _int("q", top["q"], 1, 64)
     z = _int("z", top["z"], 1, 4)
@@ -319,12 +336,11 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
     return_prob = _prob("central.return_prob", c["return_prob"])
     if return_prob == 0.0:
         raise ModelError("central.return_prob", c["return_prob"], "must be > 0 (an unavailable UAV must come back)")
-    scale = tuple(
-        _prob(f"central.achieve_scale[{i}]", x)
-        for i, x in enumerate(_list("central.achieve_scale", c["achieve_scale"], 3))
-    )
+    switch_cost = _num("central.switch_cost", c["switch_cost"], lo=0)
+    achieved_cost = _num("central.achieved_cost", c["achieved_cost"], lo=0)
     return Model(
         name=name,
+        profile=profile,
         k=k,
         q=q,
         z=z,
@@ -333,7 +349,7 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
         uav=UavParams(eta, delta, goal_region, base_region, search_cost, base_cost, idle_cost, fault_cost),  # type: ignore[arg-type]
         faults=faults,
         goals=GoalParams(achieve, tuple(chain)),  # type: ignore[arg-type]
-        central=CentralParams(zeta, h1, h2, h3, return_prob, scale),  # type: ignore[arg-type]
+        central=CentralParams(zeta, h1, h2, h3, return_prob, switch_cost, achieved_cost),  # type: ignore[arg-type]
     )
 
 
@@ -342,11 +358,20 @@ def _preset_dict(name: str) -> dict[str, Any]:
     return tomllib.loads(text)
 
 
-def preset(name: str) -> Model:
-    """A built-in model: `paper` (Table 2) or `tiny` (k=2, q=3, z=2, for explicit cross-checks)."""
+def preset(name: str, profile: str | None = None) -> Model:
+    """A built-in model: `paper` (Table 2) or `tiny` (k=2, q=3, z=2, for explicit cross-checks), in its
+    file's profile (operation) or the one named."""
     if name not in PRESETS:
         raise ModelError("preset", name, f"unknown preset (choose from {', '.join(PRESETS)})")
-    return model_from_dict(_preset_dict(name))
+    model = model_from_dict(_preset_dict(name))
+    return model if profile is None else with_profile(model, profile)
+
+
+def with_profile(model: Model, profile: str) -> Model:
+    """The model with a profile's fields (PROFILE_FIELDS) set; everything else unchanged."""
+    if profile not in PROFILES:
+        raise ModelError("profile", profile, f"unknown profile (choose from {', '.join(PROFILES)})")
+    return model_from_dict(_merge(model.to_dict(), PROFILE_FIELDS[profile]))
 
 
 def load_model(path: str | Path) -> Model:

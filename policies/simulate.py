@@ -44,7 +44,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from policies.artifacts import Policies, uav_tie_order
-from policies.central import h_uav
 from policies.config import Model
 from policies.solver import TIE_RTOL
 from policies.spaces import central_space, preference_names, uav_space
@@ -231,7 +230,8 @@ class MdpPolicy:
         return bids, prefs_from_bids(bids, commitment, goals, self.model.k)
 
     def central_index(self, world: World, prefs: np.ndarray) -> np.ndarray:
-        """Central state indices (eq. 19 encoding) of the world with these central preferences."""
+        """Central state indices (eq. 19 encoding): G, the previous assignment, per UAV availability and
+        fault index; a UAV whose own preference is charge enters as away charging (`central_available`)."""
         k, z = self.model.k, self.model.z
         vals: dict[str, np.ndarray] = {}
         for j in range(k):
@@ -239,15 +239,21 @@ class MdpPolicy:
         for i in range(z):
             vals[f"a{i + 1}"] = world.assignment[:, i]
         fault = np.ones_like(world.fault) if self.blind_faults else world.fault
+        avail = central_available(world, prefs, k)
         for i in range(z):
-            vals[f"d{i + 1}"] = world.available[:, i].astype(np.int64)
-            vals[f"phi{i + 1}"] = self._fclass[fault[:, i] - 1]
-            vals[f"p{i + 1}"] = prefs[:, i]
+            vals[f"d{i + 1}"] = avail[:, i].astype(np.int64)
+            vals[f"f{i + 1}"] = fault[:, i]
         return np.asarray(self._cspace.encode(vals), dtype=np.int64).reshape(-1)
 
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
         """The central policy's assignment (eq. 12) for each central state."""
         return self._actions[self._policy[self.central_index(world, prefs)]]
+
+
+def central_available(world: World, prefs: np.ndarray, k: int) -> np.ndarray:
+    """Availability as the central state has it: available and not preferring charge (the central model
+    derives the bids at full range, so a UAV low on battery is read as away charging, docs/model.md)."""
+    return world.available & (np.asarray(prefs) != k + 1)
 
 
 def central_prefs(policy: BatchPolicy, world: World) -> tuple[np.ndarray, np.ndarray]:
@@ -273,6 +279,23 @@ def decide_batch(policy: BatchPolicy, world: World) -> tuple[np.ndarray, np.ndar
 # ------------------------------------------------------------------------------------------- dynamics
 
 
+_H_CACHE: dict[tuple[str, int], np.ndarray] = {}  # one entry: the last model's table
+
+
+def central_h_table(model: Model, bids: np.ndarray) -> np.ndarray:
+    """H_i of eq. 21 as a table [mu, G (flat), own assignment a, (d, f) digit] from the central model."""
+    b = np.asarray(bids)
+    key = (model.hash, hash((b.shape, float(b[:: max(1, len(b) // 4096)].sum()))))
+    if key not in _H_CACHE:
+        from policies.central import build_central
+
+        cm = build_central(model, bids)
+        k = model.k
+        _H_CACHE.clear()
+        _H_CACHE[key] = np.stack([t.reshape(3**k, k + 1, -1) for t in cm.h_cost])
+    return _H_CACHE[key]
+
+
 def _cumulative(p: np.ndarray) -> np.ndarray:
     """Row-wise cumulative probabilities for inverse-CDF sampling (`index = sum(u >= cum)`): entries that
     reach the row total are infinite, so rounding can never select a value of probability 0."""
@@ -291,23 +314,21 @@ class Dynamics:
     achieve: np.ndarray  # (18,) Pr(achieved | pursued open goal in range) by fault digit
     fclass: np.ndarray  # (18,) fault class by fault digit
     goal_region: np.ndarray  # (k,) regions 1..q
-    h_table: np.ndarray  # (k+1, 2, 3, k+3): H_i of eq. 21 by own assignment, d, phi, p
+    h_table: np.ndarray  # (k+1, 3^k, k+1, 36): H_i of eq. 21 by own next assignment, G, own assignment, (d, f)
     goal_cost: np.ndarray  # (k, 3): zeta_j g e^g
     range_loss: float = 0.0
 
     @classmethod
-    def of(cls, model: Model, range_loss: float = 0.0) -> Dynamics:
-        """Tables of a model (range_loss: the optional simulator-only battery drain, see module doc)."""
+    def of(cls, model: Model, range_loss: float = 0.0, bids: np.ndarray | None = None) -> Dynamics:
+        """Tables of a model (range_loss: the optional simulator-only battery drain, see module doc); the
+        eq. 21 H terms come from the central model, built from the level-1 `bids` (required)."""
+        if bids is None:
+            raise ValueError("Dynamics.of needs the level-1 bids (the central cost derives the preferences)")
         k = model.k
         fc = _cumulative(fault_matrix(model))
         cc = _cumulative(priority_chain(model))
         fcls = fault_classes()
-        h = np.zeros((k + 1, 2, 3, k + 3))
-        for mu in range(k + 1):
-            for d in range(2):
-                for phi in range(3):
-                    for p in range(k + 3):
-                        h[mu, d, phi, p] = h_uav(model, d, phi, p, mu)
+        h = central_h_table(model, bids)
         gc = np.array([[model.central.zeta[j] * g * math.exp(g) for g in range(3)] for j in range(k)])
         return cls(
             model=model,
@@ -327,11 +348,14 @@ class Dynamics:
         return 3 * self.model.z + 2 * self.model.k
 
     def cost(self, world: World, prefs: np.ndarray, mu: np.ndarray) -> np.ndarray:
-        """eq. 21 J(s, mu) = sum_j zeta_j g_j e^{g_j} + sum_i (h1 + h2 + h3)(UAV i, mu_i) for each episode."""
+        """eq. 21 J(s, mu) = sum_j zeta_j g_j e^{g_j} + sum_i H_i(mu_i) for each episode, on the central
+        state of the world (`prefs`: the reference preferences, which say who is away charging)."""
         k = self.model.k
         j_goal = self.goal_cost[np.arange(k)[None, :], world.goals].sum(axis=1)
-        phi = self.fclass[world.fault - 1]
-        h = self.h_table[mu, world.available.astype(np.int64), phi, prefs].sum(axis=1)
+        gidx = world.goals @ (3 ** np.arange(k - 1, -1, -1))
+        d = central_available(world, prefs, k).astype(np.int64)
+        u = d * 18 + world.fault - 1
+        h = self.h_table[mu, gidx[:, None], world.assignment, u].sum(axis=1)
         return j_goal + h
 
     def step(self, world: World, prefs: np.ndarray, mu: np.ndarray, u: np.ndarray) -> World:
@@ -444,7 +468,7 @@ def run_batch(
     decides. `mode`: the most likely run (every event takes its outcome of probability >= 0.5).
     """
     model = ref.model
-    dyn = dynamics or Dynamics.of(model, range_loss)
+    dyn = dynamics or Dynamics.of(model, range_loss, ref.bids)
     seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
     n = len(seeds)
     w = world0.copy() if world0.n == n else world0.take(np.zeros(n, dtype=np.int64))
@@ -546,3 +570,98 @@ def paper_sequence(tr: Trace, row: int = 0) -> list[list[int]]:
 def with_model(world: World, **changes: np.ndarray) -> World:
     """A copy of a world with some fields replaced (for hand-built states in tests and tools)."""
     return replace(world.copy(), **changes)
+
+
+# ------------------------------------------------------------------------------------------- section 4.2
+
+# The readings of section 4.2 (docs/paper-reproduction.md): Table 3's "None" preferences at t = 0, UAV 1
+# away charging at the start of case 3, goal 2's first try failing ("ensures that goal 2 is achieved with
+# more certainty"); every other event takes its most likely outcome.
+PAPER_FAIL_FIRST = (2,)
+
+
+def q_values(pol: Policies, cm: Any, state: int, none_preferences: bool = False) -> np.ndarray:
+    """Q(s, mu) of every central action at one state from the saved values (eq. 10 one step), in the
+    solver's sign (values are -cost-to-go, larger is better); with `none_preferences` the h2 term is the
+    same for every action (Table 3's "None": no bids yet)."""
+    mdp = cm.mdp
+    v = np.asarray(pol.central_value, dtype=np.float64)
+    q = np.empty(len(mdp.actions))
+    k, z = pol.model.k, pol.model.z
+    dig = cm.space.digits(np.array([state]))[0]
+    g = tuple(int(x) for x in dig[:k])
+    for a in range(len(mdp.actions)):
+        _, nxt, p = mdp.distribution(a, np.array([state]))
+        j = float(mdp.full_cost(a)[state])
+        if none_preferences:
+            for i in range(z):
+                a_i = int(dig[k + i])
+                u_i = int(dig[k + z + 2 * i]) * cm.n_fault_values + int(dig[k + z + 2 * i + 1])
+                rank = int(cm.rank[(*g, a_i, u_i, cm.actions[a][i])])
+                j -= pol.model.central.h2[rank]
+        q[a] = -j + pol.model.gamma * float(p @ v[nxt])
+    return q
+
+
+def paper_case(
+    pol: Policies,
+    case: int,
+    *,
+    none_initial: bool = True,
+    away_start: bool = True,
+    fail_first: Sequence[int] = PAPER_FAIL_FIRST,
+    max_epochs: int = 12,
+) -> dict[str, Any]:
+    """One section 4.2 trajectory under the stated readings: {"case", "sequence", "outcomes"}; `sequence`
+    lists the distinct successive assignments until all goals are done, the final [0, 0] included."""
+    from policies.central import build_central
+
+    model = pol.model
+    k, z = model.k, model.z
+    cm = build_central(model, pol.bids)
+    w = case_world(model, case)
+    if case == 3 and away_start:  # "UAV 1 is initially unavailable due to low battery"
+        w.available[0, 0] = False
+        w.away_pref[0, 0] = k + 1
+    policy = MdpPolicy(pol)
+    dyn = Dynamics.of(model, 0.0, pol.bids)
+    tried: set[int] = set()
+    seq: list[list[int]] = []
+    outcomes: list[dict[str, Any]] = []
+    for t in range(max_epochs):
+        prefs, mu = decide_batch(policy, w)
+        if t == 0 and none_initial:
+            s = int(policy.central_index(w, prefs)[0])
+            q = q_values(pol, cm, s, none_preferences=True)
+            best = q.max()
+            a = int(np.flatnonzero(q >= best - TIE_RTOL * (1 + abs(best)))[0])
+            mu = np.array([pol.actions[a]], dtype=np.int64)
+        mu_l = [int(x) for x in mu[0]]
+        done_before = not w.goals[0].any()
+        if not seq or seq[-1] != mu_l:
+            seq.append(mu_l)
+        if done_before:
+            break
+        u = np.full((1, dyn.n_uniforms), MODE_U)
+        failed = []
+        for i in range(z):
+            j = mu_l[i]
+            if j and w.goals[0, j - 1] > 0 and w.available[0, i]:
+                if j in fail_first and j not in tried:
+                    u[0, 3 * z + j - 1] = 1.0 - 1e-12  # this try fails
+                    failed.append(j)
+                tried.add(j)
+        nw = dyn.step(w, prefs, mu, u)
+        outcomes.append(
+            {
+                "epoch": t,
+                "goals": [int(x) for x in w.goals[0]],
+                "available": [bool(x) for x in w.available[0]],
+                "faults": [int(x) for x in w.fault[0]],
+                "assignment": mu_l,
+                "achieved": [j + 1 for j in range(k) if w.goals[0, j] > 0 and nw.goals[0, j] == 0],
+                "failed": failed,
+            }
+        )
+        w = nw
+    return {"case": case, "sequence": seq, "outcomes": outcomes}

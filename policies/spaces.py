@@ -4,8 +4,8 @@ A state index is the C-order (last field fastest) mixed-radix number of the fiel
 grouping adjacent fields into one solver variable leaves every index unchanged (used by level 2).
 
 Level 1 (eq. 13): f 1..18, r_1..r_k 0/1, g_1..g_k 0..2, l 1..q, c 0..k.
-Level 2 (eq. 19, docs/model.md): g_1..g_k 0..2, a_1..a_z 0..k, then per UAV i: d_i 0/1, phi_i 0..2 (fault
-class), p_i 0..k+2 (preference goal1..goalk, serv, charge, none).
+Level 2 (eq. 19, docs/model.md): g_1..g_k 0..2, a_1..a_z 0..k, then per UAV i: d_i 0/1, f_i 1..18 (the
+bids are derived from level 1, not enumerated).
 """
 
 from __future__ import annotations
@@ -151,22 +151,24 @@ def uav_state_index(
 
 def assignments(k: int, z: int) -> tuple[tuple[int, ...], ...]:
     """Level-2 decisions (eq. 20): every assignment with distinct non-zero goals, the x proper ones first
-    (lexicographic), then the idle assignment (0, ..., 0) last (docs/model.md)."""
+    in the paper's enumeration order (UAV 1's goal varying fastest: the tie order of section 4.2), then
+    the idle assignment (0, ..., 0) last (docs/model.md)."""
     out = [
-        a
-        for a in itertools.product(range(k + 1), repeat=z)
-        if any(a) and len([g for g in a if g]) == len({g for g in a if g})
+        tuple(reversed(b))
+        for b in itertools.product(range(k + 1), repeat=z)
+        if any(b) and len([g for g in b if g]) == len({g for g in b if g})
     ]
     return (*out, (0,) * z)
 
 
-def central_space(model: Model) -> MixedRadix:
-    """Level-2 state space (eq. 19 with fault classes and top preferences, docs/model.md)."""
+def central_space(model: Model, fault_values: int = N_FAULTS) -> MixedRadix:
+    """Level-2 state space (eq. 19, docs/model.md section 4): G, A, per UAV d_i and f_i (1..18, or fault
+    blocks 1..B when the central model is built on blocks); the bids are derived, not enumerated."""
     k, z = model.k, model.z
     fields = [Field(f"g{j + 1}", 0, 3) for j in range(k)]
     fields += [Field(f"a{i + 1}", 0, k + 1) for i in range(z)]
     for i in range(z):
-        fields += [Field(f"d{i + 1}", 0, 2), Field(f"phi{i + 1}", 0, 3), Field(f"p{i + 1}", 0, k + 3)]
+        fields += [Field(f"d{i + 1}", 0, 2), Field(f"f{i + 1}", 1, fault_values)]
     return MixedRadix(fields)
 
 
@@ -175,7 +177,7 @@ def central_groups(model: Model) -> list[list[str]]:
     k, z = model.k, model.z
     groups = [[f"g{j + 1}"] for j in range(k)]
     groups.append([f"a{i + 1}" for i in range(z)])
-    groups += [[f"d{i + 1}", f"phi{i + 1}", f"p{i + 1}"] for i in range(z)]
+    groups += [[f"d{i + 1}", f"f{i + 1}"] for i in range(z)]
     return groups
 
 
@@ -193,24 +195,21 @@ def central_state_index(
     model: Model,
     goals: Sequence[int],
     assignment: Sequence[int],
-    fault_classes: Sequence[int],
-    preferences: Sequence[int],
+    faults: Sequence[int],
     available: Sequence[bool],
 ) -> int:
-    """Level-2 state index (fault classes 0..2, preferences 0..k+2, availability booleans)."""
+    """Level-2 state index (eq. 19): goals 0..2, assignment, fault indices 1..18, availability booleans."""
     k, z = model.k, model.z
     values: dict[str, int] = {}
     for j, g in enumerate(_check_seq("goals", goals, k)):
         values[f"g{j + 1}"] = _check_int(f"goals[{j}]", g, 0, 2)
     for i, a in enumerate(check_assignment(model, assignment)):
         values[f"a{i + 1}"] = a
-    cls = _check_seq("faults", fault_classes, z)
-    prefs = _check_seq("preferences", preferences, z)
+    fl = _check_seq("faults", faults, z)
     avail = _check_seq("available", available, z)
     for i in range(z):
         if not isinstance(avail[i], bool | np.bool_):
             raise StateError(f"available[{i}]: {avail[i]!r} is not a boolean")
         values[f"d{i + 1}"] = int(bool(avail[i]))
-        values[f"phi{i + 1}"] = _check_int(f"faults[{i}]", cls[i], 0, 2)
-        values[f"p{i + 1}"] = _check_int(f"preferences[{i}]", prefs[i], 0, k + 2)
+        values[f"f{i + 1}"] = _check_int(f"faults[{i}]", fl[i], 1, N_FAULTS)
     return int(central_space(model).encode(values))
