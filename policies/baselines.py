@@ -280,7 +280,7 @@ def make_planner(name: str, pol: Policies) -> BatchPolicy:
     """The planner of `gcs-assign simulate --planner NAME`: exact (the solved MDP), greedy, Hungarian, or
     rollout (`policies.rollout.RolloutPlanner(pol)`, which implements `policies.simulate.BatchPolicy`)."""
     if name == "exact":
-        return MdpPolicy(pol, "exact")
+        return MdpPolicy(pol, "exact")  # the name is only a label: run_batch still shares its reference
     if name == "greedy":
         return Greedy(pol.model)
     if name == "hungarian":

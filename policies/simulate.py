@@ -665,3 +665,96 @@ def paper_case(
         )
         w = nw
     return {"case": case, "sequence": seq, "outcomes": outcomes}
+
+
+# ------------------------------------------------------------------------------------------- planners
+
+
+def random_world(model: Model, seeds: Sequence[int] | np.ndarray) -> World:
+    """Random initial situations, one per seed, from `default_rng([seed, 1])` (a stream apart from the
+    dynamics' `default_rng(seed)`, so every planner starts from the same states): goals 0..2 with at
+    least one open, each UAV healthy with 0.6 else a uniform fault 2..18, each range flag 1 with 0.75,
+    a uniform region, uncommitted, available with 0.9 (away for service if faulty, else charging)."""
+    k, z, q = model.k, model.z, model.q
+    rows = []
+    for s in np.asarray(seeds, dtype=np.int64).reshape(-1):
+        rng = np.random.default_rng([int(s), 1])
+        goals = rng.integers(0, 3, size=k)
+        if not goals.any():
+            goals[rng.integers(0, k)] = 2
+        fault = np.where(rng.random(z) < 0.6, 1, rng.integers(2, 19, size=z))
+        ranges = (rng.random((z, k)) < 0.75).astype(np.int64)
+        loc = rng.integers(1, q + 1, size=z)
+        avail = rng.random(z) < 0.9
+        away = np.where(fault > 1, k, k + 1)
+        rows.append(make_world(model, goals, fault, ranges, locations=loc, available=avail, away_pref=away))
+    return World(*(np.concatenate([getattr(w, f) for w in rows]) for f in _WORLD_FIELDS))
+
+
+class TimedPlanner:
+    """A planner wrapper that records the wall time of each decision (preferences + assignment)."""
+
+    def __init__(self, inner: BatchPolicy) -> None:
+        import time
+
+        self.inner = inner
+        self.name = inner.name
+        self._clock = time.perf_counter
+        self._t0: float | None = None
+        self.decision_s: list[float] = []
+
+    def uav_preferences(
+        self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The inner planner's values and preferences (starts the decision clock)."""
+        if self._t0 is None:
+            self._t0 = self._clock()
+        return self.inner.uav_preferences(fault, ranges, goals, location, commitment)
+
+    def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """The inner planner's assignment (stops the decision clock)."""
+        out = self.inner.assign(world, prefs, values)
+        if self._t0 is not None:
+            self.decision_s.append(self._clock() - self._t0)
+        self._t0 = None
+        return out
+
+
+def run_planner(
+    pol: Policies,
+    planner: BatchPolicy,
+    *,
+    seed: int,
+    epochs: int,
+    episodes: int,
+    case: int | None = 1,
+    range_loss: float = 0.0,
+) -> dict[str, Any]:
+    """`gcs-assign simulate --planner` (issue 14): M episodes (seeds seed..seed+M-1, the same random numbers
+    for every planner), one decision at a time so each is timed; eq. 21 discounted cost per episode with
+    its mean and t-quantile 95 % half-width; decision p50/p99 in ms; the first episode's epochs."""
+    from scipy import stats
+
+    seeds = np.arange(seed, seed + episodes)
+    timed = TimedPlanner(planner)
+    dyn = Dynamics.of(pol.model, range_loss, pol.bids)
+    costs, first = [], None
+    for e, s in enumerate(seeds):
+        w0 = case_world(pol.model, case) if case is not None else random_world(pol.model, [s])
+        tr = run_batch(pol, timed, w0, [s], epochs, range_loss=range_loss, dynamics=dyn)
+        costs.append(float(tr.discounted_cost()[0]))
+        if e == 0:
+            first = trace_epochs(pol.model, tr)
+    c = np.array(costs)
+    half = None
+    if len(c) > 1:
+        half = float(stats.t.ppf(0.975, len(c) - 1) * c.std(ddof=1) / math.sqrt(len(c)))
+    ms = np.array(timed.decision_s) * 1000.0
+    return {
+        "planner": planner.name,
+        "episodes": int(episodes),
+        "cost_mean": float(c.mean()),
+        "cost_ci95": half,
+        "decision_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99))},
+        "epochs": first,
+    }

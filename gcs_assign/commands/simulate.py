@@ -20,12 +20,26 @@ DESCRIPTION = (
     "preferences and the central assignment each epoch, then a transition sampled from the model."
 )
 POLICY_CHOICES = ("mdp", "greedy", "hungarian", "fault-blind", "battery-blind")
+PLANNER_CHOICES = ("exact", "rollout", "greedy", "hungarian")
+PROFILE_CHOICES = ("paper", "operation")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Declare this subcommand's arguments."""
-    parser.add_argument("--case", type=int, choices=(1, 2, 3), default=1,
-                        help="Table 3 initial state: 1 normal, 2 UAV 2 severe fault, 3 UAV 1 low battery")  # fmt: skip
+    parser.add_argument("--case", type=int, choices=(1, 2, 3), default=None,
+                        help="Table 3 initial state: 1 normal (default), 2 UAV 2 severe fault, 3 UAV 1 low "
+                        "battery")  # fmt: skip
+    parser.add_argument("--start", choices=("case", "random"), default="case",
+                        help="initial state: the --case (default) or random per episode "
+                        "(policies.simulate.random_world)")  # fmt: skip
+    parser.add_argument("--episodes", type=int, default=None, metavar="M",
+                        help="episodes with seeds S..S+M-1 (planner report; default 1)")  # fmt: skip
+    parser.add_argument("--planner", choices=PLANNER_CHOICES, default=None,
+                        help="planner report: exact (the solved MDP), rollout (policies.rollout), greedy, hungarian; "
+                        "--json then gives planner, episodes, cost_mean, cost_ci95, decision_ms, epochs")  # fmt: skip
+    parser.add_argument("--profile", choices=PROFILE_CHOICES, default=None,
+                        help="model profile of the cached policies: operation (default) or paper "
+                        "(section 4.2)")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="episode seed (numpy default_rng; default 0)")
     parser.add_argument("--epochs", type=int, default=10, help="decision epochs to run (default 10)")
     parser.add_argument("--json", action="store_true", help="print the episode as one JSON object")
@@ -42,21 +56,47 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "probability P per epoch (default 0: the model's persistent range)")  # fmt: skip
 
 
-def load(policies_dir: Path | None) -> Any:
-    """The solved policies: `policies_dir`, else the station's cache of the default mission's model."""
+def load(policies_dir: Path | None, profile: str | None = None) -> Any:
+    """The solved policies: `policies_dir`, else the station's cache of the default mission's model (in the
+    given profile: the mission's own, operation, by default; paper solves and caches the paper profile)."""
     from policies.artifacts import ArtifactError, load_policies
 
     if policies_dir is not None:
         try:
-            return load_policies(policies_dir)
+            pol = load_policies(policies_dir)
         except ArtifactError as exc:
             raise CommandError(str(exc)) from None
+        if profile is not None and pol.model.profile != profile:
+            raise CommandError(f"{policies_dir}: artifact has profile {pol.model.profile}, --profile asks {profile}")
+        return pol
     from gcs_assign.mission import default_mission
-    from gcs_assign.provision import ProvisionError, obtain_policies
+    from gcs_assign.provision import ProvisionError, mission_model, obtain_policies
 
     try:
-        return obtain_policies(default_mission())
+        mission = default_mission()
+        if profile is None or mission_model(mission).profile == profile:
+            return obtain_policies(mission)
+        return cached_profile(mission_model(mission), profile)
     except ProvisionError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def cached_profile(model: Any, profile: str) -> Any:
+    """The policies of `model` in another profile, from the station's cache (solved there if missing)."""
+    from gcs_assign.provision import cache_dir
+    from policies.artifacts import ArtifactError, load_policies, solve_to_dir
+    from policies.config import with_profile
+
+    m = with_profile(model, profile)
+    target = cache_dir() / m.hash
+    try:
+        return load_policies(target, expect_hash=m.hash)
+    except ArtifactError:
+        print(f"policies: solving model {m.name} (profile {profile}) into {target}", file=sys.stderr)
+    try:
+        solve_to_dir(m, target)
+        return load_policies(target, expect_hash=m.hash)
+    except ArtifactError as exc:
         raise CommandError(str(exc)) from None
 
 
@@ -128,20 +168,61 @@ def text_summary(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def run_planner_report(args: argparse.Namespace) -> int:
+    """`--planner` / `--episodes` / `--start random`: the issue 14 planner report."""
+    from policies.baselines import PlannerError, make_planner
+    from policies.simulate import run_planner
+
+    episodes = 1 if args.episodes is None else args.episodes
+    if not 1 <= episodes <= 100_000:
+        raise CommandError(f"--episodes must be in 1..100000, got {episodes}")
+    if args.start == "random" and args.case is not None:
+        raise CommandError("give --case or --start random, not both")
+    if args.plot is not None or args.most_likely:
+        raise CommandError("--plot and --most-likely apply to one episode without --planner/--episodes")
+    name = args.planner or "exact"
+    try:
+        if name == "rollout":
+            import importlib.util
+
+            if importlib.util.find_spec("policies.rollout") is None:
+                raise PlannerError("planner 'rollout' needs policies.rollout, which is not installed yet")
+        pol = load(args.policies, args.profile)
+        planner = make_planner(name, pol)
+    except PlannerError as exc:
+        raise CommandError(str(exc)) from None
+    case = None if args.start == "random" else (args.case or 1)
+    if case is not None and pol.model.z < 2:
+        raise CommandError(f"model {pol.model.name} has {pol.model.z} UAV; the Table 3 cases need two or more")
+    out = run_planner(pol, planner, seed=args.seed, epochs=args.epochs, episodes=episodes, case=case,
+                      range_loss=args.range_loss)  # fmt: skip
+    out["planner"] = name
+    if args.json:
+        print(json.dumps(out))
+    else:
+        ci = "-" if out["cost_ci95"] is None else f"{out['cost_ci95']:.1f}"
+        print(f"planner {out['planner']}: {episodes} episodes x {args.epochs} epochs, eq. 21 discounted cost "
+              f"{out['cost_mean']:.1f} +- {ci} (95 %), decision p50 {out['decision_ms']['p50']:.3f} ms, "
+              f"p99 {out['decision_ms']['p99']:.3f} ms")  # fmt: skip
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Simulate one episode and print it (text or JSON); optionally plot it."""
     if args.epochs < 1 or args.epochs > 100_000:
         raise CommandError(f"--epochs must be in 1..100000, got {args.epochs}")
     if not 0.0 <= args.range_loss <= 1.0:
         raise CommandError(f"--range-loss must be a probability in [0, 1], got {args.range_loss}")
-    pol = load(args.policies)
+    if args.planner is not None or args.episodes is not None or args.start == "random":
+        return run_planner_report(args)
+    pol = load(args.policies, args.profile)
     if pol.model.z < 2:
         raise CommandError(f"model {pol.model.name} has {pol.model.z} UAV; the Table 3 cases need two or more")
     from policies.simulate import simulate_case
 
     result = simulate_case(
         pol,
-        args.case,
+        args.case or 1,
         args.seed,
         args.epochs,
         policy=make_policy(args.policy, pol),

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from gcs_assign.cli import CommandError
-from policies.artifacts import ArtifactError, solve_to_dir
-from policies.config import PRESETS, Model, ModelError, load_model, preset
+from policies.artifacts import ArtifactError, check_writable, solve_to_dir
+from policies.config import PRESETS, PROFILES, Model, ModelError, load_model, preset, with_profile
 
 DESCRIPTION = "Solve both MDP levels of a model offline and write the bids, central policy and manifest."
 PROGRESS_EVERY = 25
@@ -23,9 +23,11 @@ def add_model_args(parser: argparse.ArgumentParser) -> None:
 
 
 def model_from_args(args: argparse.Namespace) -> Model:
-    """The model named by --preset or --model; a bad file or field is a CommandError."""
+    """The model named by --preset or --model (in --profile, if given); a bad file or field is a CommandError."""
     try:
-        return preset(args.preset) if args.preset else load_model(args.model)
+        model = preset(args.preset) if args.preset else load_model(args.model)
+        profile = getattr(args, "profile", None)
+        return model if profile is None else with_profile(model, profile)
     except ModelError as exc:
         raise CommandError(str(exc)) from None
 
@@ -36,11 +38,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="artifact directory to write")
     parser.add_argument("--json", action="store_true", help="print the solver figures as JSON on stdout")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    parser.add_argument("--profile", choices=PROFILES, default=None,
+                        help="operation (the presets' default: switching cost, no achieved goals) or paper "
+                        "(Table 2 as section 4.2 needs it); docs/model.md section 4")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     """Solve, write the artifact, report."""
     model = model_from_args(args)
+    try:
+        check_writable(args.out)  # before any solving (issue 11)
+    except ArtifactError as exc:
+        raise CommandError(str(exc)) from None
     thr = model.threshold
 
     def progress(level: str, iteration: int, residual: float) -> None:
