@@ -29,8 +29,10 @@ def level_mdp(model: Model, level: str) -> FactoredMDP:
     """The factored MDP of one level ('uav' or 'central')."""
     if level == "uav":
         return build_uav(model).mdp
-    if level == "central":
-        return build_central(model).mdp
+    if level == "central":  # built from the level-1 bids (solved here: the central preferences are level 1's)
+        from policies.artifacts import solve_uav
+
+        return build_central(model, solve_uav(model).bids).mdp
     raise ExportError(f"level: {level!r} is not one of {', '.join(LEVELS)}")
 
 

@@ -758,3 +758,25 @@ def run_planner(
         "decision_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99))},
         "epochs": first,
     }
+
+
+PAPER_CASE_FAILS: dict[int, tuple[int, ...]] = {1: PAPER_FAIL_FIRST, 2: PAPER_FAIL_FIRST, 3: ()}
+# goal 2's first try fails where the paper assigns goal 2 twice (cases 1 and 2); in case 3 goal 2 is first
+# tried in [3, 2] and the next assignment is [0, 0], so that try succeeds
+
+
+def reproduce_paper(pol: Policies, *, none_initial: bool = True, fail: bool = True) -> dict[str, Any]:
+    """`gcs-assign reproduce --json`: {"sizes": {"n", "N", "x"}, "cases": [{"case", "sequence", "outcomes"}]}
+    for the three Table 3 cases under the section 4.2 readings (paper_case)."""
+    m = pol.model
+    lv = pol.manifest.get("levels", {})
+    sizes = {
+        "n": int(lv.get("uav", {}).get("states", m.n_uav_states)),
+        "N": int(lv.get("central", {}).get("states", m.n_central_states)),
+        "x": int(len(pol.actions) - 1),
+    }
+    cases = []
+    for case in CASES:
+        fails = PAPER_CASE_FAILS[case] if fail else ()
+        cases.append(paper_case(pol, case, none_initial=none_initial, fail_first=fails))
+    return {"sizes": sizes, "cases": cases}

@@ -10,10 +10,10 @@ round too ("whenever there is any fault": the share of faulty states that prefer
 Level 2 (Table 5): every one of the N central states is decoded with its optimal assignment (eq. 12) and
 for each assignment the conditions are counted: availability and fault class of each UAV, whether an
 assigned UAV gets its top preference, the priority of the goals it gets and of the goals left over, and
-why an unassigned UAV is idle (unavailable, faulty, preferring charge). Two state sets are reported:
-all N states, and the *consistent* ones, which the central model can actually be in: an unavailable UAV
-prefers serv or charge (the reason it is away), an available UAV prefers serv exactly when it is faulty,
-and a preferred goal is open (docs/model.md section 4, the per-UAV rule). Conditions are given on the consistent set.
+why an unassigned UAV is idle (unavailable, faulty, preferring charge). A UAV's preference is level 1's
+at the level-1 state the central state implies (policies.central). Two state sets are reported: all N
+states, and the *consistent* ones, which the closed loop can be in: a legal previous assignment that
+gives no task to an unavailable UAV. Conditions are given on the consistent set.
 
 Everything is vectorised numpy over the decoded state arrays (the paper preset's 559,872 central states
 take well under a second).
@@ -155,14 +155,14 @@ def uav_trends(pol: Policies) -> dict[str, Any]:
     }
 
 
-def _consistent(k: int, d_: list[np.ndarray], phi: list[np.ndarray], p: list[np.ndarray], g: np.ndarray) -> Mask:
-    ok = np.ones(len(g), dtype=bool)
-    rows = np.arange(len(g))
-    for d, ph, pr in zip(d_, phi, p, strict=True):
-        away_ok = (d == 1) | (pr == k) | (pr == k + 1)
-        fault_ok = (d == 0) | ((ph == HEALTHY) & (pr != k)) | ((ph != HEALTHY) & (pr == k))
-        goal_ok = (pr >= k) | (g[rows, np.minimum(pr, k - 1)] > 0)
-        ok &= away_ok & fault_ok & goal_ok
+def _consistent(d_: list[np.ndarray], a_: list[np.ndarray]) -> Mask:
+    """States the closed loop can be in: the previous assignment is a legal one (no goal on two UAVs) and
+    gives no task to an unavailable UAV (the policy never does: h3)."""
+    ok = np.ones(len(d_[0]), dtype=bool)
+    for i, (d, a) in enumerate(zip(d_, a_, strict=True)):
+        ok &= (d == 1) | (a == 0)
+        for a2 in a_[i + 1 :]:
+            ok &= (a == 0) | (a != a2)
     return ok
 
 
@@ -170,17 +170,25 @@ def central_trends(pol: Policies) -> dict[str, Any]:
     """Table 5: per optimal assignment, the conditions on the central state variables (see module doc)."""
     m = pol.model
     k, z = m.k, m.z
+    from policies.central import build_central
+    from policies.uav import fault_classes
+
     space = central_space(m)
     dec = space.decode(np.arange(space.size))
     g = np.stack([dec[f"g{j + 1}"] for j in range(k)], axis=1)
     d = [np.asarray(dec[f"d{i + 1}"]) for i in range(z)]
-    phi = [np.asarray(dec[f"phi{i + 1}"]) for i in range(z)]
-    p = [np.asarray(dec[f"p{i + 1}"]) for i in range(z)]
+    fidx = [np.asarray(dec[f"f{i + 1}"]) for i in range(z)]
+    prev = [np.asarray(dec[f"a{i + 1}"]) for i in range(z)]
+    phi = [fault_classes()[f - 1] for f in fidx]
+    cm = build_central(m, pol.bids)  # the preferences are level 1's at the implied state (derived, not enumerated)
+    gflat = g @ (3 ** np.arange(k - 1, -1, -1))
+    pref_flat = cm.pref.reshape(3**k, k + 1, -1)
+    p = [pref_flat[gflat, prev[i], d[i] * 18 + fidx[i] - 1] for i in range(z)]
     act = np.asarray(pol.central_policy, dtype=np.int64)
     actions = np.array(pol.actions, dtype=np.int64)
     mu = actions[act]  # (N, z)
     rows = np.arange(len(act))
-    consistent = _consistent(k, d, phi, p, g)
+    consistent = _consistent(d, prev)
     masks: dict[str, Mask] = {
         "all UAVs available": np.logical_and.reduce([x == 1 for x in d]),
         "all UAVs healthy": np.logical_and.reduce([x == HEALTHY for x in phi]),
