@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from policies import model_fault_class
-from policies.central import build_central, top_open_goal, uav_transition
+from policies.artifacts import solve_uav
+from policies.central import build_central
 from policies.config import ModelError, load_model, model_from_dict, preset
 from policies.spaces import (
     StateError,
@@ -26,13 +27,19 @@ from policies.uav import build_uav, class_matrix, fault_classes, fault_matrix
 PAPER = preset("paper")
 TINY = preset("tiny")
 
+
+@pytest.fixture(scope="module")
+def bids() -> dict[str, np.ndarray]:
+    """Solved level-1 bids of both presets (the central model is built from them)."""
+    return {"paper": solve_uav(PAPER).bids, "tiny": solve_uav(TINY).bids}
+
 # ------------------------------------------------------------------------------------------- config
 
 
-def test_paper_sizes_match_table_2() -> None:
+def test_paper_sizes_match_table_2(bids: dict[str, np.ndarray]) -> None:
     assert PAPER.n_uav_states == 124_416
-    assert PAPER.n_central_states == 559_872
-    um, cm = build_uav(PAPER), build_central(PAPER)
+    assert PAPER.n_central_states == 559_872  # 27 x 16 x 18^2 x 4 (docs/model.md section 4)
+    um, cm = build_uav(PAPER), build_central(PAPER, bids["paper"])
     assert um.mdp.n_states == 124_416 and uav_space(PAPER).size == 124_416
     assert len(um.decisions) == 6
     assert cm.mdp.n_states == 559_872 and central_space(PAPER).size == 559_872
@@ -124,12 +131,7 @@ def test_central_decode_encode_round_trip(index: int) -> None:
     if d["a1"] and d["a1"] == d["a2"]:
         return  # an unreachable assignment value of the state variable (same goal twice)
     s = central_state_index(
-        PAPER,
-        [d["g1"], d["g2"], d["g3"]],
-        [d["a1"], d["a2"]],
-        [d["phi1"], d["phi2"]],
-        [d["p1"], d["p2"]],
-        [bool(d["d1"]), bool(d["d2"])],
+        PAPER, [d["g1"], d["g2"], d["g3"]], [d["a1"], d["a2"]], [d["f1"], d["f2"]], [bool(d["d1"]), bool(d["d2"])]
     )
     assert s == index
 
@@ -139,7 +141,7 @@ def test_vectorised_decode_and_grouping() -> None:
     idx = np.arange(0, space.size, 997)
     d = space.decode(idx)
     assert np.array_equal(space.encode(d), idx)
-    assert space.grouped_sizes([["g1"], ["g2"], ["g3"], ["a1", "a2"], ["d1", "phi1", "p1"], ["d2", "phi2", "p2"]]) == (
+    assert space.grouped_sizes([["g1"], ["g2"], ["g3"], ["a1", "a2"], ["d1", "f1"], ["d2", "f2"]]) == (
         3,
         3,
         3,
@@ -157,11 +159,15 @@ def test_state_errors_name_the_field() -> None:
     with pytest.raises(StateError, match="location"):
         uav_state_index(PAPER, 1, [1, 1, 1], [0, 0, 0], 9, 0)
     with pytest.raises(StateError, match="two UAVs"):
-        central_state_index(PAPER, [1, 1, 1], [2, 2], [0, 0], [0, 0], [True, True])
+        central_state_index(PAPER, [1, 1, 1], [2, 2], [1, 1], [True, True])
+    with pytest.raises(StateError, match=r"faults\[1\]"):
+        central_state_index(PAPER, [1, 1, 1], [2, 1], [1, 19], [True, True])
 
 
 def test_assignment_count() -> None:
     assert len(assignments(3, 2)) == 13  # x = 12 proper ones + idle
+    # the paper's enumeration: UAV 1's goal varies fastest (the section 4.2 tie order)
+    assert assignments(3, 2)[:5] == ((1, 0), (2, 0), (3, 0), (0, 1), (2, 1)) and assignments(3, 2)[-1] == (0, 0)
     assert len(assignments(2, 2)) == 7
     # m busy UAVs of z = 3: C(3, m) choices of UAVs times 3!/(3-m)! ordered goals, m = 0..3
     assert len(assignments(3, 3)) == 1 + 3 * 3 + 3 * 6 + 1 * 6
@@ -193,9 +199,10 @@ def test_class_chain_is_exactly_lumpable() -> None:
     assert np.allclose(C, [[0.9, 0.1, 0], [0, 0.6, 0.4], [0, 0, 1]])
 
 
-@pytest.mark.parametrize("model", [PAPER, TINY], ids=["paper", "tiny"])
-def test_every_factor_cpt_row_sums_to_one(model) -> None:
-    for mdp in (build_uav(model).mdp, build_central(model).mdp):
+@pytest.mark.parametrize("name", ["paper", "tiny"])
+def test_every_factor_cpt_row_sums_to_one(name: str, bids: dict[str, np.ndarray]) -> None:
+    model = preset(name)
+    for mdp in (build_uav(model).mdp, build_central(model, bids[name]).mdp):
         for facs in mdp.factors:
             assert sorted(f.var for f in facs) == list(range(len(mdp.sizes)))
             for f in facs:
@@ -206,21 +213,21 @@ def test_every_factor_cpt_row_sums_to_one(model) -> None:
                     assert np.max(np.abs(f.table.sum(axis=-1) - 1)) < 1e-12
 
 
-def test_uav_transition_rules() -> None:
-    k, C = PAPER.k, class_matrix(PAPER)
-    serv, charge, none = k, k + 1, k + 2
-    # a free healthy UAV keeps its open preferred goal, moves on when it is achieved
-    out = uav_transition(PAPER, C, 1, 0, 1, (2, 1, 1), mu=2)
-    assert {(d, phi, p) for d, phi, p, _ in out} == {(1, 0, 1), (1, 1, serv)}
-    assert uav_transition(PAPER, C, 1, 0, 1, (2, 0, 1), mu=2)[0][2] == 0
-    # an unassigned UAV that asks for service leaves, and comes back repaired with return_prob
-    assert uav_transition(PAPER, C, 1, 2, serv, (2, 2, 1), mu=0) == [(0, 2, serv, 1.0)]
-    back = uav_transition(PAPER, C, 0, 2, serv, (2, 2, 1), mu=0)
-    assert back == [(1, 0, 0, 0.5), (0, 2, serv, 0.5)]
-    # charging does not repair; assigned charge-preferring UAV stays and still wants to charge
-    assert uav_transition(PAPER, C, 0, 1, charge, (0, 0, 0), mu=0)[0] == (1, 1, serv, 0.5)
-    assert all(p == charge for _, phi, p, _ in uav_transition(PAPER, C, 1, 0, charge, (1, 1, 1), 1) if phi == 0)
-    assert top_open_goal((0, 0, 0), k) == none and top_open_goal((1, 2, 2), k) == 1
+def test_uav_transition_rules(bids: dict[str, np.ndarray]) -> None:
+    """Per-UAV CPT of the tied model: faults follow the 18 x 18 matrix while available; an unassigned UAV
+    whose level-1 preference is serv leaves with its fault frozen; an away UAV is back healthy with
+    return_prob; an assigned faulty UAV stays."""
+    cm = build_central(PAPER, bids["paper"])
+    FM = fault_matrix(PAPER)
+    g, a = (2, 2, 1), 0
+    free, busy = cm.uav_next  # [u, a, g..., u']
+    u_h, u_f = cm.pack_u(1, 1), cm.pack_u(1, 12)
+    assert np.allclose(busy[(u_h, a, *g)][18:], FM[0]) and busy[(u_h, a, *g)][:18].sum() == 0
+    assert int(cm.pref[(*g, a, u_f)]) == PAPER.k  # a faulty UAV prefers serv (level 1)
+    assert free[(u_f, a, *g)][cm.pack_u(0, 12)] == 1.0  # unassigned: leaves, fault frozen
+    assert np.allclose(busy[(u_f, a, *g)][18:], FM[11])  # assigned: stays, its fault evolves
+    away = free[(cm.pack_u(0, 12), a, *g)]
+    assert away[cm.pack_u(1, 1)] == PAPER.central.return_prob and away[cm.pack_u(0, 12)] == 0.5
 
 
 # ------------------------------------------------------------------------------------------- costs
@@ -233,34 +240,67 @@ def _uav_cost(model, fault, r, g, l, c, d) -> float:
 
 
 def test_uav_costs_by_hand() -> None:
+    paper = preset("paper", "paper")  # Table 2 as printed
     # eq. 15 with Table 2. f=12 (camera dead): f(f,r) = 500 * 2; goal1 committed (c=1) so its eta term is 0;
     # goal 2 out of range: delta_2 * g_2 = 70; decision goal3 at l=6: hbar = 0.
-    assert _uav_cost(PAPER, 12, [1, 0, 1], [2, 1, 0], 6, 1, 2) == 1000 + 70 + 0
+    assert _uav_cost(paper, 12, [1, 0, 1], [2, 1, 0], 6, 1, 2) == 1000 + 70 + 0
     # f=1, full range, g=[2,2,1], no commitment, at the base (l=1), decision goal2: eta 100+140+100, hbar 2, f 150
-    assert _uav_cost(PAPER, 1, [1, 1, 1], [2, 2, 1], 1, 0, 1) == 340 + 2 + 150
+    assert _uav_cost(paper, 1, [1, 1, 1], [2, 2, 1], 1, 0, 1) == 340 + 2 + 150
     # f=7 (low ability): 200 * 1; goal 3 out of range at high priority: delta_3 * 2 = 200; serv at l=4: 1
-    assert _uav_cost(PAPER, 7, [1, 0, 0], [0, 0, 2], 4, 0, 3) == 200 + 200 + 1
+    assert _uav_cost(paper, 7, [1, 0, 0], [0, 0, 2], 4, 0, 3) == 200 + 200 + 1
     # continue with c=2 at l=5 costs hbar(d_2, 5) = 0; goal 1 in range at low priority: eta_1 = 50
-    assert _uav_cost(PAPER, 3, [1, 1, 1], [1, 2, 0], 5, 2, 5) == 50 + 0 + 150
+    assert _uav_cost(paper, 3, [1, 1, 1], [1, 2, 0], 5, 2, 5) == 50 + 0 + 150
     # continue with no commitment (idle) at l=8; f=18: 500 * 3; all goals achieved
-    assert _uav_cost(PAPER, 18, [1, 1, 1], [0, 0, 0], 8, 0, 5) == 1500
+    assert _uav_cost(paper, 18, [1, 1, 1], [0, 0, 0], 8, 0, 5) == 1500
+    # operation profile: a healthy UAV is not charged for having range (f(f, r) = 0 for f in 1..4)
+    assert _uav_cost(PAPER, 1, [1, 1, 1], [2, 2, 1], 1, 0, 1) == 340 + 2
+    assert _uav_cost(PAPER, 12, [1, 0, 1], [2, 1, 0], 6, 1, 2) == 1000 + 70 + 0
 
 
-def _central_cost(model, goals, prev, classes, prefs, avail, act) -> float:
-    cm = build_central(model)
-    s = central_state_index(model, goals, prev, classes, prefs, avail)
+def _central_cost(cm, goals, prev, faults, avail, act) -> float:
+    s = central_state_index(cm.model, goals, prev, faults, avail)
     return float(cm.mdp.full_cost(cm.actions.index(tuple(act)))[s])
 
 
-def test_central_costs_by_hand() -> None:
+def test_central_costs_by_hand(bids: dict[str, np.ndarray]) -> None:
+    """eq. 21 with h2 read from the level-1 bids at the implied state (paper profile: no ours terms)."""
+    paper = preset("paper", "paper")
+    cm = build_central(paper, solve_uav(paper).bids)
     e = math.e
     zeta = 100 * (2 * e**2 + 1 * e)  # g = [2, 1, 0]
-    # UAV1 healthy prefers goal1 and gets it (h = 0); UAV2 partial, prefers serv, unavailable, idle (h = 0)
-    assert math.isclose(_central_cost(PAPER, [2, 1, 0], [0, 0], [0, 1], [0, 3], [True, False], [1, 0]), zeta)
-    # UAV1 gets goal 2 while preferring goal 1: h2 = 1; UAV2 (partial, unavailable, prefers serv) gets goal 3:
-    # h1 = 50, h2 = 2, h3 = 20; the previous assignment does not enter the cost
-    c = _central_cost(PAPER, [2, 1, 0], [3, 1], [0, 1], [0, 3], [True, False], [2, 3])
-    assert math.isclose(c, zeta + 1 + 50 + 2 + 20)
-    # a severe UAV assigned costs h1 = 100; idle with a goal preferred costs h2 = 2
-    c = _central_cost(PAPER, [0, 0, 2], [0, 0], [2, 0], [4, 2], [True, True], [3, 0])
-    assert math.isclose(c, 100 * 2 * e**2 + 100 + 2 + 2)
+    # UAV 1 healthy at the base prefers (level 1) goal 1 here; UAV 2 faulty and away, idle: h2 = 0 (no task
+    # is its argmax: serv)
+    pref1 = int(cm.pref[(2, 1, 0, 0, cm.pack_u(1, 1))])
+    assert pref1 == 0
+    assert math.isclose(_central_cost(cm, [2, 1, 0], [0, 0], [1, 3], [True, False], [1, 0]), zeta)
+    # UAV 2 (partial, away) given goal 3: h1 = 50, h3 = 20, h2 = 2 (goal 3 is neither its argmax nor argmax2
+    # when it is not the second-best option of its bids)
+    rank = int(cm.rank[(2, 1, 0, 0, cm.pack_u(0, 3), 3)])
+    c = _central_cost(cm, [2, 1, 0], [0, 0], [1, 3], [True, False], [1, 3])
+    assert math.isclose(c, zeta + 50 + 20 + paper.central.h2[rank])
+    # a severe UAV assigned costs h1 = 100 on top of its h2
+    rank = int(cm.rank[(0, 0, 2, 0, cm.pack_u(1, 5), 3)])
+    rank0 = int(cm.rank[(0, 0, 2, 0, cm.pack_u(1, 1), 0)])
+    c = _central_cost(cm, [0, 0, 2], [0, 0], [5, 1], [True, True], [3, 0])
+    assert math.isclose(c, 100 * 2 * e**2 + 100 + paper.central.h2[rank] + paper.central.h2[rank0])
+
+
+def test_operation_costs_switching_and_achieved_goals(bids: dict[str, np.ndarray]) -> None:
+    """Ours (operation profile): switch_cost for taking a healthy available UAV off its open goal,
+    achieved_cost for assigning an achieved goal; the paper profile has neither."""
+    op = build_central(PAPER, bids["paper"])
+    pa_model = preset("paper", "paper")
+    pa = build_central(pa_model, solve_uav(pa_model).bids)
+    c = PAPER.central
+    for cm, sw, ach in ((op, c.switch_cost, c.achieved_cost), (pa, 0.0, 0.0)):
+        stay = _central_cost(cm, [2, 2, 0], [2, 0], [1, 1], [True, True], [2, 1])
+        move = _central_cost(cm, [2, 2, 0], [2, 0], [1, 1], [True, True], [1, 2])
+        h2 = cm.model.central.h2
+        r_stay = [int(cm.rank[(2, 2, 0, 2, cm.pack_u(1, 1), 2)]), int(cm.rank[(2, 2, 0, 0, cm.pack_u(1, 1), 1)])]
+        r_move = [int(cm.rank[(2, 2, 0, 2, cm.pack_u(1, 1), 1)]), int(cm.rank[(2, 2, 0, 0, cm.pack_u(1, 1), 2)])]
+        assert math.isclose(move - stay, sw + sum(h2[r] for r in r_move) - sum(h2[r] for r in r_stay))
+        done = _central_cost(cm, [2, 2, 0], [0, 0], [1, 1], [True, True], [3, 0])
+        idle = _central_cost(cm, [2, 2, 0], [0, 0], [1, 1], [True, True], [0, 0])
+        r3 = int(cm.rank[(2, 2, 0, 0, cm.pack_u(1, 1), 3)])
+        r0 = int(cm.rank[(2, 2, 0, 0, cm.pack_u(1, 1), 0)])
+        assert math.isclose(done - idle, ach + h2[r3] - h2[r0])
