@@ -153,16 +153,23 @@ def _versions() -> dict[str, str]:
 
 
 def check_writable(out: Path) -> None:
-    """Refuse an artifact directory that cannot be written, before any solving (one-line ArtifactError)."""
+    """Refuse an artifact directory that cannot be written, before any solving (one-line ArtifactError).
+    Creates nothing: a probe file is made and removed in the directory, or in its nearest existing parent."""
+    import tempfile
+
     if out.exists() and not out.is_dir():
         raise ArtifactError(f"{out}: exists and is not a directory")
+    probe_dir = out
+    while not probe_dir.exists():
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise ArtifactError(f"{out}: cannot write artifact: {probe_dir} is not a directory")
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
+        fd, name = tempfile.mkstemp(prefix=".gcs-assign-probe-", dir=probe_dir)
+        os.close(fd)
+        os.unlink(name)
     except OSError as exc:
-        raise ArtifactError(f"{out}: cannot write artifact: {exc.strerror or exc}") from None
+        raise ArtifactError(f"{out}: cannot write artifact: {exc.strerror or exc} ({probe_dir})") from None
 
 
 def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = None) -> dict[str, Any]:

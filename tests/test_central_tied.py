@@ -159,5 +159,9 @@ def test_export_path_unwritable_refused_before_solving(tmp_path: Path) -> None:
 
     with pytest.raises(ArtifactError, match="cannot write"):
         check_writable(Path("/proc/nope/x"))
-    check_writable(tmp_path / "ok")
-    assert (tmp_path / "ok").is_dir()
+    check_writable(tmp_path / "ok" / "deeper")
+    assert not (tmp_path / "ok").exists() and list(tmp_path.iterdir()) == []  # creates nothing
+    ro = tmp_path / "file"
+    ro.write_text("x")
+    with pytest.raises(ArtifactError, match="not a directory"):
+        check_writable(ro / "sub")

@@ -102,8 +102,8 @@ def _step(dyn: Dynamics, world, prefs, mu, n: int, seed: int = 1):
     return dyn.step(world, np.repeat(np.array([prefs]), n, 0), np.repeat(np.array([mu]), n, 0), u)
 
 
-def test_achievement_needs_range_and_health() -> None:
-    dyn = Dynamics.of(TINY)
+def test_achievement_needs_range_and_health(pol: Policies) -> None:
+    dyn = Dynamics.of(TINY, bids=pol.bids)
     n = 20_000
     # UAV 1 healthy in range on goal 1; UAV 2 severe (camera dead) on goal 2
     w = make_world(TINY, [2, 2], [1, 12], [[1, 1], [1, 1]], n=n)
@@ -119,8 +119,8 @@ def test_achievement_needs_range_and_health() -> None:
     assert not (nxt.goals[:, 1] == 0).any()
 
 
-def test_faults_leave_return_and_repair() -> None:
-    dyn = Dynamics.of(TINY)
+def test_faults_leave_return_and_repair(pol: Policies) -> None:
+    dyn = Dynamics.of(TINY, bids=pol.bids)
     n = 20_000
     k = TINY.k
     # UAV 1 healthy and idle: fault chain (0.1 to a partial fault); UAV 2 faulty, unassigned, prefers serv: leaves
@@ -141,7 +141,7 @@ def test_faults_leave_return_and_repair() -> None:
 
 
 def test_unavailable_uav_task_has_no_effect(pol: Policies) -> None:
-    dyn = Dynamics.of(TINY)
+    dyn = Dynamics.of(TINY, bids=pol.bids)
     w = make_world(TINY, [2, 2], [1, 1], [[1, 1], [1, 1]], available=[False, True], away_pref=[TINY.k + 1, 0], n=500)
     nxt = _step(dyn, w, [TINY.k + 1, 1], [1, 2], 500)
     assert not (nxt.goals[:, 0] == 0).any()  # goal 1 was "assigned" to the UAV that is away

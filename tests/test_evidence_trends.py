@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from policies.artifacts import Policies, load_policies, solve_to_dir
-from policies.config import preset
+from policies.config import model_fault_class, preset
 from policies.spaces import central_space, preference_names, uav_space
 from policies.trends import format_trends, trends
 
@@ -92,33 +92,40 @@ def test_central_counts_brute_force(pol: Policies, tr: dict) -> None:
     count: Counter[str] = Counter()
     count_c: Counter[str] = Counter()
     cond: Counter[tuple[str, str]] = Counter()
+    pref_cache: dict[tuple, int] = {}
+
+    def pref(f: int, goals: list[int], a: int, av: int) -> int:
+        """Level 1's preference at the level-1 state the central state implies (independent of policies.central)."""
+        key = (f, tuple(goals), a, av)
+        if key not in pref_cache:
+            loc = TINY.goal_regions[a - 1] if a and av else TINY.base_region
+            c = a if a and av and goals[a - 1] > 0 else 0
+            pref_cache[key] = pol.preference(pol.uav_values(f, [1] * K, goals, loc, c), c, goals)
+        return pref_cache[key]
+
     for s in range(space.size):
         d = space.decode(s)
         goals = [d[f"g{j + 1}"] for j in range(K)]
         act = pol.actions[int(pol.central_policy[s])]
         key = str(list(act))
         count[key] += 1
-        ok = True
-        for i in range(1, Z + 1):
-            av, ph, p = d[f"d{i}"], d[f"phi{i}"], d[f"p{i}"]
-            if av == 0 and p not in (K, K + 1):
-                ok = False  # away for a reason: serv or charge
-            if av == 1 and (ph == 0) == (p == K):
-                ok = False  # serv exactly when faulty
-            if p < K and goals[p] == 0:
-                ok = False  # a preferred goal is open
+        prev = [d[f"a{i}"] for i in range(1, Z + 1)]
+        ok = len([a for a in prev if a]) == len({a for a in prev if a})  # a legal previous assignment
+        ok &= all(d[f"d{i}"] == 1 or prev[i - 1] == 0 for i in range(1, Z + 1))  # no task while away
         if not ok:
             continue
+        ph = {i: model_fault_class(d[f"f{i}"]) for i in range(1, Z + 1)}
+        pr = {i: pref(d[f"f{i}"], goals, prev[i - 1], d[f"d{i}"]) for i in range(1, Z + 1)}
         count_c[key] += 1
         if d["d1"] == 1 and d["d2"] == 1:
             cond[(key, "all UAVs available")] += 1
-        if d["phi1"] == 0 and d["phi2"] == 0:
+        if ph[1] == 0 and ph[2] == 0:
             cond[(key, "all UAVs healthy")] += 1
         if goals[0] == 2:
             cond[(key, "goal 1 high")] += 1
-        if act[0] > 0 and d["p1"] == act[0] - 1:
+        if act[0] > 0 and pr[1] == act[0] - 1:
             cond[(key, "UAV 1 top preference is its assigned goal")] += 1
-        if act[1] == 0 and (d["d2"] == 0 or d["phi2"] == 2 or d["p2"] == K + 1):
+        if act[1] == 0 and (d["d2"] == 0 or ph[2] == 2 or pr[2] == K + 1):
             cond[(key, "UAV 2 idle: unavailable, severe or prefers charge")] += 1
     c = tr["central"]
     assert c["states"] == space.size and c["consistent_states"] == sum(count_c.values())

@@ -50,7 +50,8 @@ def test_round_trip(art: Path) -> None:
     pol = load_policies(art, expect_hash=TINY.hash)
     assert pol.model == TINY and pol.model.hash == TINY.hash
     assert isinstance(pol.bids, np.memmap) and isinstance(pol.central_policy, np.memmap)
-    u, c = solve_uav(TINY), solve_central(TINY)
+    u = solve_uav(TINY)
+    c = solve_central(TINY, u.bids)
     assert np.array_equal(pol.bids, u.bids) and np.array_equal(pol.uav_value, u.values)
     assert np.array_equal(pol.uav_policy, u.policy)
     assert np.array_equal(pol.central_value, c.values) and np.array_equal(pol.central_policy, c.policy)

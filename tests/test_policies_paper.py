@@ -34,7 +34,7 @@ def test_manifest_figures(pol: Policies) -> None:
 
 @pytest.mark.parametrize("level", ["uav", "central"])
 def test_bellman_residual_of_saved_values(pol: Policies, level: str) -> None:
-    mdp = build_uav(PAPER).mdp if level == "uav" else build_central(PAPER).mdp
+    mdp = build_uav(PAPER).mdp if level == "uav" else build_central(PAPER, np.asarray(pol.bids)).mdp
     solver = FactoredSolver(mdp)
     full = np.asarray(pol.uav_value if level == "uav" else pol.central_value)
     # the saved values are constant along the variables the solver reduced away (the previous assignment)

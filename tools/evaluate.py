@@ -33,9 +33,8 @@ sys.path.insert(0, str(ROOT))
 from gcs_assign.commands.simulate import load  # noqa: E402
 from policies.artifacts import ArtifactError, Policies, load_policies, solve_to_dir  # noqa: E402
 from policies.baselines import Greedy, Hungarian, StationPolicy, battery_blind, fault_blind  # noqa: E402
-from policies.central import h_uav  # noqa: E402
 from policies.config import Model, model_from_dict  # noqa: E402
-from policies.simulate import CASES, BatchPolicy, MdpPolicy, Trace, case_world, run_batch  # noqa: E402
+from policies.simulate import CASES, BatchPolicy, MdpPolicy, Trace, case_world, central_h_table, run_batch  # noqa: E402
 from policies.uav import fault_classes  # noqa: E402
 
 ORDER = ("MDP", "greedy", "Hungarian", "MDP fault-blind", "MDP battery-blind")
@@ -389,6 +388,7 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
     from gcs_assign.decide import commitment_of
 
     m = ref.model
+    h_tab = central_h_table(m, ref.bids)
     lg = -math.log(m.gamma)
     cost = 0.0
     faulty = severe = 0
@@ -406,7 +406,9 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
             v = ref.uav_values(u.fault, u.range_flags, d.goals, u.location, c)
             p = ref.preference(v, c, d.goals)
             phi = m.fault_class(u.fault)
-            j_cost += h_uav(m, int(u.available), phi, p, eff[i])
+            d_c = int(u.available and p != m.k + 1)  # the central state's availability (away charging)
+            gi = sum(g * 3 ** (m.k - 1 - j) for j, g in enumerate(d.goals))
+            j_cost += float(h_tab[eff[i], gi, prev[i], d_c * 18 + u.fault - 1])  # eq. 21 H of the tied model
             if u.available and eff[i] > 0 and u.fault != 1:
                 faulty += 1
                 severe += int(phi == 2)
