@@ -292,3 +292,19 @@ def make_planner(name: str, pol: Policies) -> BatchPolicy:
             raise PlannerError("planner 'rollout' needs policies.rollout, which is not installed yet") from None
         return RolloutPlanner(pol)  # type: ignore[no-any-return]
     raise PlannerError(f"unknown planner {name!r} (choose from {', '.join(PLANNERS)})")
+
+
+def myopic(pol: Policies, name: str = "MDP myopic (gamma = 0)") -> MdpPolicy:
+    """The central level with gamma = 0: per central state the assignment of least immediate eq. 21 cost
+    (ties to the lowest action index), on the same level-1 bids; isolates what planning ahead adds."""
+    import copy
+
+    from policies.central import build_central
+
+    cm = build_central(pol.model, np.asarray(pol.bids))
+    costs = np.stack([cm.mdp.full_cost(a) for a in range(len(cm.actions))], axis=1)
+    best = costs.min(axis=1, keepdims=True)
+    choice = np.argmax(costs <= best + 1e-10 * (1.0 + np.abs(best)), axis=1).astype(np.int8)
+    p2 = copy.copy(pol)
+    p2.central_policy = choice
+    return MdpPolicy(p2, name)

@@ -7,8 +7,9 @@ location from its assignment or the base, its commitment from its assignment, fu
 central model's preference of a UAV is level 1's preference by construction (tests check 100 %).
 
 Solver variables group adjacent fields of `policies.spaces.central_space` (indices unchanged):
-g_1..g_k (index 0..k-1, size 3), A = (a_1..a_z) (index k, size (k+1)^z) and per UAV i the pair
-u_i = (d_i, f_i) (index k+1+i, size 2 * 18), u digit = d * 18 + (f - 1).
+g_1..g_k (index 0..k-1, size 3) and per UAV i the triple w_i = (a_i, d_i, f_i) (index k+i, size
+(k+1) * 2 * 18), w digit = a * 36 + d * 18 + (f - 1): each UAV's previous assignment sits with its own
+fields, so its factor and cost read (G, w_i) only and the model stays small per UAV (z = 3 builds).
 Decisions: the x proper assignments of eq. 20 then the idle assignment (policies.spaces.assignments).
 """
 
@@ -168,7 +169,7 @@ def build_central(model: Model, bids: np.ndarray, blocks: np.ndarray | None = No
     space = central_space(model, nf)
     sizes = space.grouped_sizes(central_groups(model))
     m = len(sizes)
-    A, U0 = k, k + 1
+    U0 = k  # per-UAV variables w_i = (a_i, d_i, f_i) follow the goals
     nu = 2 * nf
     na = k + 1
     acts = assignments(k, z)
@@ -222,31 +223,27 @@ def build_central(model: Model, bids: np.ndarray, blocks: np.ndarray | None = No
         # to CPT layout [u, a, g..., u']
         uav_next.append(np.ascontiguousarray(np.moveaxis(t, (k, k + 1), (1, 0))))
     ach = np.array(model.goals.achieve)[fcls]
-    ach_u = np.concatenate([np.zeros(nf), ach])  # d = 0: no effect (eq. 24 with d)
-    pursued = pursued_goal_cpt(priority_chain(model), ach_u)  # (g, u, g')
+    ach_u = np.concatenate([np.zeros(nf), ach])  # by (d, f) digit; d = 0: no effect (eq. 24 with d)
+    ach_w = np.tile(ach_u, na)  # by per-UAV variable digit w = a * 2B + (d, f)
+    pursued = pursued_goal_cpt(priority_chain(model), ach_w)  # (g, w, g')
     E = priority_chain(model)
 
-    # per-UAV cost in full layout (g..., A, u_i): own assignment digit a_i of the joint A
-    a_digits = np.array(list(np.ndindex(*(na,) * z)), dtype=np.int64)  # (na^z, z), a_1 slowest
+    # per-UAV variable w_i = (a_i, d_i, f_i): its next value is (mu_i, d', f') given w_i and the goals
+    nw = na * nu
+    w_next = []
+    for mu in range(na):
+        src = uav_next[1 if mu else 0]  # [ud, a, g..., ud']
+        t = np.zeros((nw, *gshape, nw))
+        t[..., mu * nu : (mu + 1) * nu] = np.moveaxis(src, 1, 0).reshape(nw, *gshape, nu)
+        w_next.append(t)
+    # per-UAV cost H_i(mu) over (g..., w_i)
     uav_cost = []
     for i in range(z):
-        per_mu = []
-        for mu in range(na):
-            arr = h_cost[mu][..., a_digits[:, i], :]  # (g..., A, u)
-            shape = [1] * m
-            for j in range(k):
-                shape[j] = 3
-            shape[A] = na**z
-            shape[U0 + i] = nu
-            per_mu.append(arr.reshape(shape))
-        uav_cost.append(per_mu)
-    # the preference CPT's A parent: the UAV's own digit of A, expanded to the joint A axis
-    uav_next_joint = []
-    for i in range(z):
-        per = []
-        for t in uav_next:  # [u, a, g..., u'] -> [u, A, g..., u']
-            per.append(np.ascontiguousarray(t[:, a_digits[:, i]]))
-        uav_next_joint.append(per)
+        shape = [1] * m
+        for j in range(k):
+            shape[j] = 3
+        shape[U0 + i] = nw
+        uav_cost.append([h_cost[mu].reshape(*gshape, nw).reshape(shape) for mu in range(na)])
 
     factors: list[tuple[Factor, ...]] = []
     costs: list[np.ndarray] = []
@@ -258,13 +255,8 @@ def build_central(model: Model, bids: np.ndarray, blocks: np.ndarray | None = No
                 facs.append(Factor(j, pursued, (j, U0 + who[0]), name=f"g{j + 1}: by UAV {who[0] + 1}"))
             else:
                 facs.append(Factor(j, E, (j,), name=f"g{j + 1}: chain"))
-        a_index = 0
         for i in range(z):
-            a_index = a_index * na + act[i]
-        facs.append(Factor(A, np.array(a_index), name="a: decision"))
-        for i in range(z):
-            cpt = uav_next_joint[i][1 if act[i] else 0]
-            facs.append(Factor(U0 + i, cpt, (U0 + i, A, *range(k)), name=f"u{i + 1}"))
+            facs.append(Factor(U0 + i, w_next[act[i]], (U0 + i, *range(k)), name=f"u{i + 1}: a' = {act[i]}"))
         factors.append(tuple(facs))
         cost = np.zeros((1,) * m)
         for i in range(z):

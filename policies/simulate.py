@@ -588,15 +588,15 @@ def q_values(pol: Policies, cm: Any, state: int, none_preferences: bool = False)
     v = np.asarray(pol.central_value, dtype=np.float64)
     q = np.empty(len(mdp.actions))
     k, z = pol.model.k, pol.model.z
-    dig = cm.space.digits(np.array([state]))[0]
-    g = tuple(int(x) for x in dig[:k])
+    dec = cm.space.decode(int(state))
+    g = tuple(int(dec[f"g{j + 1}"]) for j in range(k))
     for a in range(len(mdp.actions)):
         _, nxt, p = mdp.distribution(a, np.array([state]))
         j = float(mdp.full_cost(a)[state])
         if none_preferences:
             for i in range(z):
-                a_i = int(dig[k + i])
-                u_i = int(dig[k + z + 2 * i]) * cm.n_fault_values + int(dig[k + z + 2 * i + 1])
+                a_i = int(dec[f"a{i + 1}"])
+                u_i = cm.pack_u(int(dec[f"d{i + 1}"]), int(dec[f"f{i + 1}"]))
                 rank = int(cm.rank[(*g, a_i, u_i, cm.actions[a][i])])
                 j -= pol.model.central.h2[rank]
         q[a] = -j + pol.model.gamma * float(p @ v[nxt])

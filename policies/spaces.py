@@ -4,8 +4,8 @@ A state index is the C-order (last field fastest) mixed-radix number of the fiel
 grouping adjacent fields into one solver variable leaves every index unchanged (used by level 2).
 
 Level 1 (eq. 13): f 1..18, r_1..r_k 0/1, g_1..g_k 0..2, l 1..q, c 0..k.
-Level 2 (eq. 19, docs/model.md): g_1..g_k 0..2, a_1..a_z 0..k, then per UAV i: d_i 0/1, f_i 1..18 (the
-bids are derived from level 1, not enumerated).
+Level 2 (eq. 19, docs/model.md): g_1..g_k 0..2, then per UAV i: a_i 0..k, d_i 0/1, f_i 1..18 (the bids
+are derived from level 1, not enumerated).
 """
 
 from __future__ import annotations
@@ -166,18 +166,16 @@ def central_space(model: Model, fault_values: int = N_FAULTS) -> MixedRadix:
     blocks 1..B when the central model is built on blocks); the bids are derived, not enumerated."""
     k, z = model.k, model.z
     fields = [Field(f"g{j + 1}", 0, 3) for j in range(k)]
-    fields += [Field(f"a{i + 1}", 0, k + 1) for i in range(z)]
     for i in range(z):
-        fields += [Field(f"d{i + 1}", 0, 2), Field(f"f{i + 1}", 1, fault_values)]
+        fields += [Field(f"a{i + 1}", 0, k + 1), Field(f"d{i + 1}", 0, 2), Field(f"f{i + 1}", 1, fault_values)]
     return MixedRadix(fields)
 
 
 def central_groups(model: Model) -> list[list[str]]:
-    """Solver variables of level 2: each goal, the joint assignment, each UAV's (d, phi, p)."""
+    """Solver variables of level 2: each goal, then each UAV's (a_i, d_i, f_i)."""
     k, z = model.k, model.z
     groups = [[f"g{j + 1}"] for j in range(k)]
-    groups.append([f"a{i + 1}" for i in range(z)])
-    groups += [[f"d{i + 1}", f"f{i + 1}"] for i in range(z)]
+    groups += [[f"a{i + 1}", f"d{i + 1}", f"f{i + 1}"] for i in range(z)]
     return groups
 
 

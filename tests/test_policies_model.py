@@ -141,14 +141,7 @@ def test_vectorised_decode_and_grouping() -> None:
     idx = np.arange(0, space.size, 997)
     d = space.decode(idx)
     assert np.array_equal(space.encode(d), idx)
-    assert space.grouped_sizes([["g1"], ["g2"], ["g3"], ["a1", "a2"], ["d1", "f1"], ["d2", "f2"]]) == (
-        3,
-        3,
-        3,
-        16,
-        36,
-        36,
-    )
+    assert space.grouped_sizes([["g1"], ["g2"], ["g3"], ["a1", "d1", "f1"], ["a2", "d2", "f2"]]) == (3, 3, 3, 144, 144)
 
 
 def test_state_errors_name_the_field() -> None:

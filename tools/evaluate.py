@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from gcs_assign.commands.simulate import load  # noqa: E402
 from policies.artifacts import ArtifactError, Policies, load_policies, solve_to_dir  # noqa: E402
-from policies.baselines import Greedy, Hungarian, StationPolicy, battery_blind, fault_blind  # noqa: E402
+from policies.baselines import Greedy, Hungarian, StationPolicy, battery_blind, fault_blind, myopic  # noqa: E402
 from policies.config import Model, model_from_dict  # noqa: E402
 from policies.simulate import CASES, BatchPolicy, MdpPolicy, Trace, case_world, central_h_table, run_batch  # noqa: E402
 from policies.uav import fault_classes  # noqa: E402
@@ -77,11 +77,14 @@ def episode_metrics(tr: Trace) -> dict[str, np.ndarray]:
 
 
 def ci(x: np.ndarray) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % normal confidence interval."""
+    """Mean and the half-width of its 95 % interval with the t quantile (n - 1 degrees of freedom)."""
+    from scipy import stats
+
     x = np.asarray(x, dtype=np.float64)
     if len(x) < 2:
         return float(x.mean()) if len(x) else math.nan, math.nan
-    return float(x.mean()), float(Z95 * x.std(ddof=1) / math.sqrt(len(x)))
+    tq = float(stats.t.ppf(0.975, len(x) - 1))
+    return float(x.mean()), float(tq * x.std(ddof=1) / math.sqrt(len(x)))
 
 
 def fmt_ci(x: np.ndarray, digits: int = 1) -> str:
@@ -138,7 +141,8 @@ def nofault_model() -> Model:
     return model_from_dict({"base": "paper", "name": "paper-no-faults", "faults": {"healthy_to_partial": 0.0}})
 
 
-EXTRA = (NOFAULT, ABLATION)
+MYOPIC = "MDP myopic (gamma = 0)"  # the central level with gamma = 0 on the same bids (issue 13)
+EXTRA = (MYOPIC, NOFAULT, ABLATION)
 
 
 def main_table(res: Result, names: tuple[str, ...] = (*ORDER, *EXTRA)) -> list[str]:
@@ -432,10 +436,15 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
     }
 
 
-def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, say: Callable[[str], None]
-                 ) -> dict[str, list[dict[str, float]]]:  # fmt: skip
-    """`episodes` runs per policy of the station + mock fleet (case i % 3 + 1, mock seed i)."""
+MAV_POLICIES = ("MDP", "greedy", "Hungarian")  # issue 13: the MAVLink loop compares these
+
+
+def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, say: Callable[[str], None],
+                 save: Path | None = None) -> dict[str, list[dict[str, float]]]:  # fmt: skip
+    """`episodes` runs per policy of the station + mock fleet (case i % 3 + 1, mock seed i); every finished
+    episode is appended to `save` (JSON lines) so a run cut short keeps its data."""
     import argparse as ap
+    import json
 
     from gcs_assign.commands.demo import execute
 
@@ -443,7 +452,7 @@ def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, sa
     with tempfile.TemporaryDirectory(prefix="gcs-eval-") as tmpd:
         tmp = Path(tmpd)
         scen = scenario_files(tmp)
-        for p in policies_for(pol):
+        for p in [q for q in policies_for(pol) if q.name in MAV_POLICIES]:
             station_pol = pol if p.name == "MDP" else StationPolicy(p, pol.model)
             out[p.name] = []
             for i in range(episodes):
@@ -460,6 +469,9 @@ def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, sa
                 met["case"] = float(case)
                 met["wall_s"] = time.monotonic() - t0
                 out[p.name].append(met)
+                if save is not None:
+                    with open(save, "a", encoding="utf-8") as fh:
+                        fh.write(json.dumps({"policy": p.name, "episode": i, **met}) + "\n")
                 say(
                     f"  mavlink {p.name} episode {i} (case {case}): done {bool(met['done'])}, "
                     f"{met['decisions']:.0f} decisions, {met['sim_s']:.0f} s sim, {met['wall_s']:.0f} s wall"
@@ -524,10 +536,10 @@ def mavlink_section(res: dict[str, list[dict[str, float]]], episodes: int, speed
             else "None of the paired differences vs the MDP excludes 0 at 95 %."
         ),
         "",
-        "With this few episodes the intervals are wide (the t-quantile for 4 degrees of freedom is 2.8, the table "
-        "uses 1.96), and the pairing is loose (the mock's random faults arrive in flight time, which differs "
-        "between policies): read the MAVLink rows as a check of the model-level ranking in the real loop "
-        "(telemetry, event-based epochs, sweeps of finite duration, real battery drain), not as estimates.",
+        "Intervals use the t quantile with n - 1 degrees of freedom. The pairing is loose (the mock's random "
+        "faults arrive in flight time, which differs between policies): read the MAVLink rows as a check of the "
+        "model-level ranking in the real loop (telemetry, event-based epochs, sweeps of finite duration, real "
+        "battery drain).",
         MAV_END,
     ]
     return rows
@@ -742,6 +754,20 @@ def interpretation(res_model: Result, res_drain: Result, grid: list[dict[str, An
     return lines
 
 
+def load_mavlink(path: Path) -> dict[str, list[dict[str, float]]]:
+    """Saved MAVLink episodes (JSON lines of mavlink_eval) per policy, each list cut to the episodes every
+    policy finished (so the paired differences stay paired)."""
+    import json
+
+    out: dict[str, dict[int, dict[str, float]]] = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            r = json.loads(line)
+            out.setdefault(r.pop("policy"), {})[int(r.pop("episode"))] = r
+    common = set.intersection(*(set(v) for v in out.values())) if out else set()
+    return {name: [v[i] for i in sorted(common)] for name, v in out.items()}
+
+
 def keep_mavlink(path: Path) -> list[str] | None:
     """The MAVLink section of an existing page, if any."""
     if not path.exists():
@@ -768,6 +794,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=25.0, help="mock fleet speed-up (default 25)")
     ap.add_argument("--mavlink-max-wall", type=float, default=120.0, help="wall-time bound per MAVLink episode")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "evaluation.md")
+    ap.add_argument("--mavlink-save", type=Path, help="append each MAVLink episode's metrics here (JSON lines)")
+    ap.add_argument("--mavlink-load", type=Path, help="build the MAVLink section from saved JSON lines (no runs)")
     args = ap.parse_args(argv)
 
     def say(s: str) -> None:
@@ -779,10 +807,15 @@ def main(argv: list[str] | None = None) -> int:
     img.mkdir(parents=True, exist_ok=True)
     mav = keep_mavlink(args.out) or [MAV_BEGIN, "Not run yet (`python tools/evaluate.py --mavlink-episodes 5`).",
                                      MAV_END]  # fmt: skip
-    if args.mavlink_episodes > 0:
+    if args.mavlink_episodes > 0 or args.mavlink_load is not None:
         tm = time.perf_counter()
-        mres = mavlink_eval(pol, args.mavlink_episodes, args.speed, args.mavlink_max_wall, say)
-        mav = mavlink_section(mres, args.mavlink_episodes, args.speed)
+        if args.mavlink_load is not None:
+            mres = load_mavlink(args.mavlink_load)
+            n_ep = min(len(v) for v in mres.values())
+        else:
+            mres = mavlink_eval(pol, args.mavlink_episodes, args.speed, args.mavlink_max_wall, say, args.mavlink_save)
+            n_ep = args.mavlink_episodes
+        mav = mavlink_section(mres, n_ep, args.speed)
         say(f"evaluate: MAVLink part {time.perf_counter() - tm:.0f} s")
         if args.mavlink_only:
             text = args.out.read_text(encoding="utf-8")
@@ -795,6 +828,7 @@ def main(argv: list[str] | None = None) -> int:
     tm = time.perf_counter()
     pols = [
         *policies_for(pol),
+        myopic(pol),
         MdpPolicy(solved(nofault_model(), say), NOFAULT, blind_faults=True),
         MdpPolicy(solved(ablation_model(), say), ABLATION),
     ]
