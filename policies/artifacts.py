@@ -34,7 +34,7 @@ from policies.spaces import (
 )
 from policies.uav import build_uav
 
-FORMAT = "gcs-assign-policies/1"
+FORMAT = "gcs-assign-policies/2"  # 2: the tied central model (eq. 19 with derived bids, docs/model.md)
 MANIFEST = "manifest.json"
 MODEL_FILE = "model.json"
 MAX_SOLVE_ELEMENTS = 50_000_000  # reduced value tensor x actions: beyond this a model is refused

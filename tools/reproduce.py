@@ -23,13 +23,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs_assign.commands.simulate import load, plot_episode  # noqa: E402
+from gcs_assign.commands.simulate import cached_profile, load, plot_episode  # noqa: E402
 from policies.artifacts import Policies  # noqa: E402
+from policies.config import model_from_dict  # noqa: E402
 from policies.simulate import (  # noqa: E402
     CASE2_FAULT,
     CASES,
+    PAPER_CASE_FAILS,
     MdpPolicy,
     case_world,
+    paper_case,
     paper_sequence,
     run_batch,
     trace_epochs,
@@ -116,7 +119,7 @@ def table2(pol: Policies) -> list[str]:
     }
     what = {
         "n": "level-1 states (eq. 13): 18 x 2^3 x 3^3 x 8 x 4",
-        "N": "central states (eq. 19): 3^3 x 4^2 x (2 x 3 x 6)^2",
+        "N": "central states (eq. 19): 3^3 (G) x 4^2 (A) x 18^2 (F, fault indices) x 2^2 (D); V derived",
         "x": "assignment choices (eq. 20); ours adds the idle [0,0] as a 13th action",
         "k": "goals",
         "q": "regions",
@@ -133,9 +136,11 @@ def table2(pol: Policies) -> list[str]:
     rows.append(
         f"Solved by factored value iteration to a sup-norm residual below {m.threshold:g} (eq. 11): level 1 in "
         f"{lv['uav']['iterations']} iterations, level 2 in {lv['central']['iterations']} iterations "
-        f"(gamma = {m.gamma}). The N = 559,872 count fixes the central encoding: the bids enter the central "
-        f"state as each UAV's top preference (6 values) and the faults as 3 classes ({M} section 4, "
-        f"'State and the discretisation of bids')."
+        f"(gamma = {m.gamma}). N = 559,872 = 2^8 x 3^7 factorises three known ways (G and D fixed at 27 and 4): "
+        "(a) A 16 x F as 18 fault indices per UAV, V derived from level 1 (ours); (b) A 16 x (3 fault classes x "
+        "6 top preferences)^2 (our previous encoding: the preference then needs a rule of its own); (c) F 18^2 x "
+        "V as 16 = the argmax goal-or-none of each UAV, with A left out. We keep (a): it is eq. 19 literally "
+        f"(F_i in 1..18, A in the state) and ties the bids to level 1 exactly ({M} section 4, 'State')."
     )
     return rows
 
@@ -211,9 +216,10 @@ def table5(tr: dict[str, Any]) -> list[str]:
     """Table 5: per assignment, the paper's conditions and our shares (consistent central states)."""
     c = tr["central"]
     rows = [
-        f"Shares are of the {c['consistent_states']:,} *consistent* central states (an unavailable UAV prefers serv "
-        "or charge, an available UAV prefers serv exactly when faulty, a preferred goal is open; "
-        f"policies/trends.py); all {c['states']:,} states are counted in the state column.",
+        f"Shares are of the {c['consistent_states']:,} *consistent* central states (a legal previous assignment "
+        "that gives no task to an unavailable UAV; policies/trends.py); all "
+        f"{c['states']:,} states are counted in the state column. A UAV's preference is level 1's at the "
+        "level-1 state the central state implies.",
         "",
         "| assignment | paper (Table 5) | states (consistent) | ours: the paper's conditions hold in | verdict |",
         "|---|---|---|---|---|",
@@ -261,7 +267,8 @@ def table5(tr: dict[str, Any]) -> list[str]:
         "90-96 % of the states (the rest: all three goals high, as the paper's parenthesis says). Two readings "
         "differ from the paper. (a) *UAV 1's top preference is the goal it gets* holds only partly: when both UAVs "
         "prefer the same goal (same bids, as at the start of every Table 3 case) one of them gets another goal, and "
-        f"which one is an exact tie broken by action order ({M} section 5 (i)); a healthy available UAV gets its "
+        f"which one is an exact tie broken by the paper's enumeration order ({M} section 4); a healthy available "
+        "UAV gets its "
         f"preferred open goal in {pct(got['share'])} of the states. (b) *Fault-free*: a partially faulty UAV is "
         f"still sent in {pct(1 - (part['share'] or 0))} of the consistent states where it is available: it achieves "
         "with 0.2 (Table 2) and its h1 = 50 is less than the goal cost zeta g e^g of an open goal (272 low, "
@@ -276,60 +283,103 @@ def table5(tr: dict[str, Any]) -> list[str]:
     return rows
 
 
-def seq_section(seqs: dict[int, dict[str, Any]], n_seeds: int) -> list[str]:
-    """Section 4.2: the paper's sequences and ours."""
+READINGS = (
+    ("stated", "all four readings below", {}),
+    ("derived t = 0", "the preferences the bids give at t = 0 instead of Table 3's 'None'", {"none_initial": False}),
+    ("UAV 1 available", "case 3: UAV 1 starts available with no range (it leaves to charge at t = 0)",
+     {"away_start": False}),
+    ("goal 2 succeeds", "every event takes its most likely outcome (goal 2's first try succeeds)", {"fail": False}),
+)  # fmt: skip
+
+
+def run_readings(pol: Policies, h1_pol: Policies | None) -> dict[str, dict[int, dict[str, Any]]]:
+    """Section 4.2 under the stated readings and with each one changed alone (and Table 2's h1 as printed)."""
+    out: dict[str, dict[int, dict[str, Any]]] = {}
+    for key, _, kw in READINGS:
+        out[key] = {}
+        for case in CASES:
+            fails = PAPER_CASE_FAILS[case] if kw.get("fail", True) else ()
+            out[key][case] = paper_case(pol, case, none_initial=kw.get("none_initial", True),
+                                        away_start=kw.get("away_start", True), fail_first=fails)  # fmt: skip
+    if h1_pol is not None:
+        out["h1 as printed"] = {c: paper_case(h1_pol, c, fail_first=PAPER_CASE_FAILS[c]) for c in CASES}
+    return out
+
+
+def seq_section(runs: dict[str, dict[int, dict[str, Any]]], seqs: dict[int, dict[str, Any]], n_seeds: int) -> list[str]:
+    """Section 4.2: the paper's sequences, ours under the stated readings, and each reading changed alone."""
+    stated = runs["stated"]
     rows = [
-        "The closed loop of Figure 4 at model level (`gcs-assign simulate`, policies/simulate.py) from the Table 3 "
-        f"initial states (goals [2, 2, 1], both UAVs at the base, uncommitted, available; case 2: UAV 2 fault index "
-        f"{CASE2_FAULT}, severe; case 3: UAV 1 with all range flags 0). A sequence lists the assignments with "
-        "repeats removed up to the first decision after all goals are achieved, as the paper writes them. "
-        "*Most likely*: every random event takes its outcome of probability >= 0.5 (a UAV away is back after one "
-        f"epoch as in the paper's figures, ties at 0.5 resolved that way). Frequencies over {n_seeds:,} seeds "
-        "(episode seed s = `default_rng(s)`, `gcs-assign simulate --case C --seed s`).",
+        "`gcs-assign reproduce` (policies/simulate.py `paper_case`) runs the closed loop of Figure 4 at model level "
+        "on the **paper profile** from the Table 3 initial states (goals [2, 2, 1], both UAVs at the base, "
+        f"uncommitted; case 2: UAV 2 fault index {CASE2_FAULT}, severe; case 3: UAV 1 low on battery). A sequence "
+        "lists the distinct successive assignments until all goals are achieved, the final [0, 0] included. "
+        "The readings that the paper's text supports and that give its sequences:",
         "",
-        "| case | paper | ours, most likely | ours, seed 0 | most frequent over the seeds (share) | = paper | "
-        "= paper, UAVs swapped | paper's behaviour | epochs to all goals: paper, ours most likely, ours mean |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "1. **Table 3's preferences literally: 'None' at t = 0.** The first decision is made before any bids "
+        "arrive, so h2 (eq. 21) does not separate the assignments at t = 0; from t = 1 the central model's "
+        "preferences are level 1's. The first assignment is then decided by the value of what follows and, among "
+        "equals, by the order below.",
+        "2. **UAV 1 away charging at the start of case 3**: 'UAV 1 is initially unavailable due to low battery but "
+        "becomes available after one decision epoch' (section 4.2).",
+        "3. **The paper's enumeration order as the tie order** (eq. 20's assignments with UAV 1's goal varying "
+        "fastest: [1,0], [2,0], [3,0], [0,1], [2,1], ...). Cases 1 and 2 start with exact ties between UAVs in "
+        "the same state ([2,1] and [1,2]; [1,0] and [2,0]).",
+        "4. **The goal outcomes stated**: every event takes its most likely outcome, except that goal 2's first "
+        "try fails where the paper assigns goal 2 twice (cases 1 and 2: 'it ensures that goal 2 is achieved with "
+        "more certainty'); in case 3 goal 2 is tried once and the next assignment is [0, 0].",
+        "",
+        "| case | paper | ours, readings 1-4 | = paper | outcomes per epoch (goals before -> assignment: achieved / "
+        "failed) |",
+        "|---|---|---|---|---|",
     ]
-    for case, d in seqs.items():
-        top = "; ".join(f"{seq_str([list(a) for a in s])} ({100 * c / n_seeds:.1f} %)" for s, c in d["top"][:3])
-        rows.append(
-            f"| {case} {CASES[case]} | {seq_str(PAPER_SEQ[case])} | {seq_str(d['most_likely'])} | "
-            f"{seq_str(d['seed0'])} | {top} | {pct(d['paper_share'])} | {pct(d['swapped_share'])} | "
-            f"{pct(d['structure_share'])} | {len(PAPER_SEQ[case]) - 1}, {d['t_done_ml']}, {d['t_done_mean']:.2f} |"
+    for case in CASES:
+        r = stated[case]
+        outc = "; ".join(
+            f"{o['goals']} -> {seq_str([o['assignment']])}: {o['achieved'] or '-'} / {o['failed'] or '-'}"
+            for o in r["outcomes"]
         )
+        ok = "**yes**" if r["sequence"] == PAPER_SEQ[case] else "no"
+        rows.append(f"| {case} {CASES[case]} | {seq_str(PAPER_SEQ[case])} | {seq_str(r['sequence'])} | {ok} | {outc} |")
     rows += [
         "",
-        "*Paper's behaviour*: case 1 - the first assignment sends the two UAVs to the two high-priority goals; "
-        "case 2 - UAV 2 gets no task until it is back repaired, UAV 1 starts on a high goal; case 3 - UAV 1 gets no "
-        "task first, UAV 2 starts on a high goal; in all cases the goals are all achieved within 30 epochs and "
-        "the next decision is [0, 0].",
+        "Each reading changed alone (the others kept), and Table 2's h1 as printed (100 for any assignment of a "
+        "healthy UAV, 50 partial, 100 otherwise) instead of our (0, 50, 100):",
         "",
-        "Differences, each from a modelling choice:",
-        "",
-        f"* **[1,2] instead of [2,1] (case 1)**. Both UAVs start in the same state, so they have the same bids and "
-        f"both prefer goal 2 (the largest eta_j g_j of eq. 15 at the base); the central costs of [1,2] and [2,1] "
-        f"are then exactly equal and the tie goes to the first action in eq. 20 order ({M} section 5 (i), section 4 "
-        "'Decisions'). The paper's [2,1] is the other member of the same tie.",
-        f"* **An achieved goal is assigned again** ([1,3] after goals 1 and 2 are done, where the paper has [3,2]). "
-        f"h2 charges 1 for 'another goal' but 2 for 'no task' while the UAV prefers an open goal ({M} section 4, "
-        "'Cost', h2), so the second UAV is given a goal rather than nothing. The paper's [3,2] re-assigns the "
-        "achieved goal 2 in the same way (the paper explains it as positioning); in ours it is UAV 1 that keeps "
-        "its achieved goal 1 because UAV 2 at the base and UAV 1 at goal 1 look the same to the central "
-        "state, which has no locations (eq. 19), and the tie goes to [1,3].",
-        "* **Goal 2 before goal 1 (cases 2 and 3)**. With one UAV working, it takes its preferred goal: goal 2, for "
-        "the same eta reason; the paper takes goal 1 first. Both are high priority with zeta_1 = zeta_2 (eq. 21), "
-        "so the central cost does not separate them; the bids do.",
-        f"* **One more epoch in case 3**. A UAV that leaves to charge is unavailable for at least one decision "
-        f"epoch and back with return_prob = 0.5 per epoch ({M} section 4, 'Transitions', per UAV; return_prob is "
-        "ours, the paper gives no duration). Meanwhile UAV 2 takes both high goals in a row ([0,2] [0,1]), and "
-        "when UAV 1 is back the last goal is shared as in case 1 ([1,3]); the paper's UAV 1 is back after one "
-        "epoch and gets goal 3 at once.",
-        "* **Randomness**. The paper shows one trajectory; ours vary by seed: a pursued goal is achieved with 0.9, "
-        "faults arrive with 0.1 per epoch and UAV, low and high swap with 0.05 (the priority chain is ours, "
-        f"{M} section 3 'Goal transitions'), a UAV away comes back with 0.5. The most likely run is the one "
-        "to compare with the paper's figures.",
+        "| reading changed | case 1 | case 2 | case 3 |",
+        "|---|---|---|---|",
     ]
+    labels = {key: text for key, text, _ in READINGS}
+    labels["h1 as printed"] = "Table 2's h1 as printed (`gcs-assign reproduce --variant h1-printed`)"
+    for key, per in runs.items():
+        if key == "stated":
+            continue
+        cells = []
+        for case in CASES:
+            sq = per[case]["sequence"]
+            cells.append(seq_str(sq) + (" (= paper)" if sq == PAPER_SEQ[case] else ""))
+        rows.append(f"| {labels[key]} | " + " | ".join(cells) + " |")
+    rows += [
+        "",
+        "Readings 1, 2 and 4 each matter where the table shows a changed sequence; reading 3 decides the exact "
+        "ties of the first epoch (with the lexicographic order the first assignments would be the mirror "
+        "images, [1,2] and [2,0]). Table 2's h1 is a true ambiguity of the text (as printed it charges a healthy "
+        "UAV most) but **not** of these trajectories when its row shows the paper's sequences: both UAVs are "
+        "healthy whenever both are used. The earlier differences of this page (an achieved goal assigned again, "
+        "goal 2 before goal 1, one more epoch in case 3) came from the central model's own preference rule and "
+        "from readings 1, 2 and 4; with the preferences tied to level 1 (docs/model.md section 4) and these "
+        "readings they are gone.",
+        "",
+        f"For scale, the paper profile over {n_seeds:,} random seeds per case (every event sampled, derived "
+        "preferences from t = 0, UAV 1 of case 3 starting available: `gcs-assign simulate --profile paper --case "
+        "C --seed s`):",
+        "",
+        "| case | most frequent sequences (share) | = paper | epochs to all goals, mean |",
+        "|---|---|---|---|",
+    ]
+    for case, d in seqs.items():
+        top = "; ".join(f"{seq_str([list(a) for a in q])} ({100 * c / n_seeds:.1f} %)" for q, c in d["top"][:3])
+        rows.append(f"| {case} | {top} | {pct(d['paper_share'])} | {d['t_done_mean']:.2f} |")
     return rows
 
 
@@ -347,33 +397,40 @@ SIMULATOR = [
 ]
 
 
-def figures(pol: Policies, seqs: dict[int, dict[str, Any]], img: Path) -> list[str]:
-    """Most likely runs drawn as the paper's Figures 7-12; returns the markdown lines."""
+def figures(pol: Policies, stated: dict[int, dict[str, Any]], img: Path) -> list[str]:
+    """The section 4.2 runs (readings 1-4) drawn as the paper's Figures 7-12; returns the markdown lines."""
     img.mkdir(parents=True, exist_ok=True)
     rows = []
-    for case, d in seqs.items():
-        tr = d["ml_trace"]
-        res = {"case": case, "seed": "most likely", "epochs": trace_epochs(pol.model, tr)[:6]}
+    for case, r in stated.items():
+        eps = [{"epoch": o["epoch"], "goals": o["goals"], "assignment": o["assignment"], "available": o["available"]}
+               for o in r["outcomes"]]  # fmt: skip
+        last = r["outcomes"][-1]
+        final = [0 if j + 1 in last["achieved"] else g for j, g in enumerate(last["goals"])]
+        eps.append({"epoch": last["epoch"] + 1, "goals": final, "assignment": r["sequence"][-1],
+                    "available": [True] * pol.model.z})  # fmt: skip
         path = img / f"repro_case{case}.png"
-        plot_episode(res, path, pol.model.k, title=f"case {case} ({CASES[case]}): most likely run")
+        plot_episode({"case": case, "seed": "-", "epochs": eps}, path, pol.model.k,
+                     title=f"case {case} ({CASES[case]}): section 4.2 readings")  # fmt: skip
         fig = {1: "7, 8", 2: "9, 10", 3: "11, 12"}[case]
         rows.append(f"![case {case}](img/{path.name})  ")
-        rows.append(f"*Case {case}, most likely run: goal flags (top, the paper's Figure {fig.split(',')[0]}) and "
+        rows.append(f"*Case {case}: goal flags (top, the paper's Figure {fig.split(',')[0]}) and "
                     f"assignments (bottom, Figure {fig.split(', ')[1]}).*")  # fmt: skip
         rows.append("")
     return rows
 
 
-def build(pol: Policies, n_seeds: int, img: Path) -> str:
+def build(pol: Policies, n_seeds: int, img: Path, h1_pol: Policies | None = None) -> str:
     """The whole markdown page."""
     t0 = time.perf_counter()
     tr = trends(pol)
     seqs = sequences(pol, n_seeds)
+    runs = run_readings(pol, h1_pol)
     lines = [
         "# Paper reproduction: Tables 2, 4, 5 and the Section 4.2 trajectories",
         "",
-        "Generated by `python tools/reproduce.py` from the solved paper model "
-        f"({pol.model.name}, hash {pol.model.hash[:12]}); do not edit by hand. Every number below is computed "
+        "Generated by `python tools/reproduce.py` from the solved paper model in its **paper profile** "
+        f"({pol.model.name}, profile {pol.model.profile}, hash {pol.model.hash[:12]}); do not edit by hand. "
+        "Every number below is computed "
         "from the saved policies (`policies/trends.py`, `gcs-assign policy trends`) or from the model-level "
         "closed loop (`policies/simulate.py`, `gcs-assign simulate`). The modelling choices cited are in "
         f"[{M}](model.md).",
@@ -392,11 +449,11 @@ def build(pol: Policies, n_seeds: int, img: Path) -> str:
         "",
         "## Section 4.2: sample trajectories",
         "",
+        *seq_section(runs, seqs, n_seeds),
+        "",
         *SIMULATOR,
         "",
-        *seq_section(seqs, n_seeds),
-        "",
-        *figures(pol, seqs, img),
+        *figures(pol, runs["stated"], img),
     ]
     print(f"reproduce: built in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return "\n".join(lines).rstrip() + "\n"
@@ -406,12 +463,18 @@ def main(argv: list[str] | None = None) -> int:
     """Parse arguments, write the page."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--policies", type=Path, help="solved paper policies (default: the station's cache)")
-    ap.add_argument("--seeds", type=int, default=1000, help="episodes per case for the frequencies (default 1000)")
+    ap.add_argument("--seeds", type=int, default=300, help="episodes per case for the frequencies (default 300)")
+    ap.add_argument("--no-h1-variant", action="store_true", help="skip Table 2's h1 as printed (one more solve)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "paper-reproduction.md")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    pol = load(args.policies)
-    text = build(pol, args.seeds, args.out.parent / "img")
+    pol = load(args.policies, "paper")
+    h1 = None
+    if not args.no_h1_variant:
+        d = pol.model.to_dict()
+        central = {**d["central"], "h1": [100.0, 50.0, 100.0]}
+        h1 = cached_profile(model_from_dict({**d, "name": "paper-h1-printed", "central": central}), "paper")
+    text = build(pol, args.seeds, args.out.parent / "img", h1)
     args.out.write_text(text, encoding="utf-8")
     print(f"reproduce: wrote {args.out} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
