@@ -39,7 +39,7 @@ from policies.uav import fault_classes  # noqa: E402
 
 ORDER = ("MDP", "greedy", "Hungarian", "MDP fault-blind", "MDP battery-blind")
 NOFAULT = "MDP fault-blind, solved expecting no faults"  # fault-blind inputs, level 1 and 2 solved with no faults
-ABLATION = "MDP, no range cost when healthy"  # level 1 solved with f(f, r) = 0 for f in 1..4 (docs/evaluation.md)
+ABLATION = "MDP, paper profile"  # both levels solved in the paper profile (docs/model.md section 4, "Profiles")
 Z95 = 1.959963984540054
 MAV_BEGIN, MAV_END = "<!-- mavlink:begin -->", "<!-- mavlink:end -->"
 
@@ -132,8 +132,10 @@ def evaluate(
 
 
 def ablation_model() -> Model:
-    """The paper model with Table 2's f(f, r) = 50 (r_1 + ... + r_k) for f in 1..4 set to 0 (level 1 only)."""
-    return model_from_dict({"base": "paper", "name": "paper-no-range-cost", "uav": {"fault_cost": [0, 200, 500]}})
+    """The paper profile of the model: Table 2's f(f, r) as printed, no switching cost, achieved goals allowed."""
+    from policies.config import preset
+
+    return preset("paper", "paper")
 
 
 def nofault_model() -> Model:
@@ -592,11 +594,14 @@ def page(res_model: Result, res_drain: Result, drain: float, grid: list[dict[str
         "* *MDP battery-blind*: the same solved policies with all range flags 1 in the level-1 inputs.",
         f"* *{NOFAULT}*: the other reading of 'solved without fault awareness': both levels solved with "
         "`faults.healthy_to_partial = 0` (the model never expects a fault) and fed healthy inputs.",
-        f"* *{ABLATION}* (ablation, not a baseline): level 1 solved with Table 2's f(f, r) set to 0 for f in "
-        "1..4 (a healthy UAV pays nothing for its range flags), the central level unchanged; it isolates the "
-        "effect of reading f(f, r) as printed (docs/model.md section 3).",
+        f"* *{MYOPIC}*: the central level with gamma = 0 on the same level-1 bids: each epoch the assignment of "
+        "least immediate eq. 21 cost (ties to the first action); it isolates what planning ahead adds.",
+        f"* *{ABLATION}* (ablation, not a baseline): both levels solved in the paper profile (Table 2's f(f, r) "
+        "as printed, no switching cost, achieved goals allowed; docs/model.md section 4, 'Profiles'); it "
+        "isolates what the operation profile changes.",
         "",
-        "**Metrics** (per episode; mean ± 95 % normal CI = 1.96 s / sqrt(n); Δ vs MDP is the paired difference):",
+        "**Metrics** (per episode; mean ± 95 % CI with the t quantile, t s / sqrt(n); Δ vs MDP is the paired "
+        "difference):",
         "",
         "* *discounted cost*: sum over t < T of gamma^t J(s_t, mu_t), eq. 21 with H = h1 + h2 + h3 "
         "([model.md](model.md) section 4, 'Cost'), evaluated on the true central state: true goals, fault classes "
@@ -710,17 +715,13 @@ def interpretation(res_model: Result, res_drain: Result, grid: list[dict[str, An
         f"* **Battery awareness** matters where range is lost: in case 3 of the model dynamics the battery-blind "
         f"MDP makes {ci(bbm['depletions'])[0]:.1f} depletion assignments per episode (the MDP none), under the drain "
         f"stress {ci(bb['depletions'])[0]:.1f} against the MDP's {ci(bd['depletions'])[0]:.1f}.",
-        f"* **Battery drain, MDP vs greedy**: greedy {verdict(gd['cost'] - bd['cost'])}. The MDP was solved for "
-        "persistent range, and with f(f, r) as printed in Table 2 (50 per range flag and epoch for a healthy UAV) "
-        f"charging restores flags that cost more than the out-of-range goals they bring back: only "
-        f"{100 * charge_share:.1f} % of the healthy level-1 states with goals open but none in reach prefer "
-        "charge (docs/paper-reproduction.md, Table 4), and a committed UAV that lost its range keeps 'continuing' "
-        "to a goal it cannot reach, which the central level assigns (its state has no range flags, only the "
-        "preference). The ablation row (level 1 solved with f(f, r) = 0 for f in 1..4, central level unchanged) "
-        f"makes {ci(ab['depletions'])[0]:.2f} depletion assignments per episode and "
-        f"{verdict(ab['cost'] - bd['cost']).replace('the MDP', 'the paper MDP')}, and greedy "
-        f"{verdict(gd['cost'] - ab['cost']).replace('the MDP', 'the ablation')}: what separates the MDP from "
-        "greedy under drain is this reading of f(f, r) (docs/model.md section 3, note on f(f, r)).",
+        f"* **Battery drain, MDP vs greedy**: greedy {verdict(gd['cost'] - bd['cost'])}. The MDP (operation "
+        "profile) was solved for persistent range; a UAV whose level-1 preference is charge enters the central "
+        "state as away charging, so the central level never assigns it. The paper-profile row (f(f, r) as "
+        f"printed, no switching cost) makes {ci(ab['depletions'])[0]:.2f} depletion assignments per episode and "
+        f"{verdict(ab['cost'] - bd['cost']).replace('the MDP', 'the operation MDP')} "
+        f"({100 * charge_share:.1f} % of the healthy level-1 states with goals open but none in reach prefer "
+        "charge in the solved level 1).",
         f"* **Hungarian on the bids** {verdict(h['cost'] - b['cost'])}: the level-1 bids rank goals by eta_j g_j "
         "(eq. 15), so at the start it sends a UAV to the low-priority goal 3 (eta_3 g_3 = 100 = eta_1 g_1) instead "
         "of the high-priority goal 1; the central cost that weighs priorities (zeta_j g_j e^g_j, eq. 21) is not in "
