@@ -361,14 +361,14 @@ def seq_section(runs: dict[str, dict[int, dict[str, Any]]], seqs: dict[int, dict
         rows.append(f"| {labels[key]} | " + " | ".join(cells) + " |")
     rows += [
         "",
-        "Readings 1, 2 and 4 each matter where the table shows a changed sequence; reading 3 decides the exact "
-        "ties of the first epoch (with the lexicographic order the first assignments would be the mirror "
-        "images, [1,2] and [2,0]). Table 2's h1 is a true ambiguity of the text (as printed it charges a healthy "
-        "UAV most) but **not** of these trajectories when its row shows the paper's sequences: both UAVs are "
-        "healthy whenever both are used. The earlier differences of this page (an achieved goal assigned again, "
-        "goal 2 before goal 1, one more epoch in case 3) came from the central model's own preference rule and "
-        "from readings 1, 2 and 4; with the preferences tied to level 1 (docs/model.md section 4) and these "
-        "readings they are gone.",
+        "Readings 1, 2 and 4 each matter where the table shows a changed sequence. Reading 3 decides case 1's "
+        "first assignment, an exact tie between [2,1] and [1,2] (both UAVs in the same state): another order "
+        "gives the mirror image. Table 2's h1 as printed gives the same three sequences, so for section 4.2 it "
+        "is not an ambiguity (for the model it still is one: as printed it charges a healthy UAV more than a "
+        "partially faulty one; docs/model.md section 4). The differences this page used to list (an achieved "
+        "goal assigned again, goal 2 before goal 1, one more epoch in case 3) came from the central model's own "
+        "preference rule and from readings 1, 2 and 4; with the preferences tied to level 1 (docs/model.md "
+        "section 4) and these readings they are gone.",
         "",
         f"For scale, the paper profile over {n_seeds:,} random seeds per case (every event sampled, derived "
         "preferences from t = 0, UAV 1 of case 3 starting available: `gcs-assign simulate --profile paper --case "
@@ -387,9 +387,9 @@ SIMULATOR = [
     "How the model-level loop keeps the two levels consistent (policies/simulate.py): the simulated world holds "
     "the goals G and, per UAV i, the fault index f_i, range flags r_i, region l_i, commitment c_i, availability "
     "d_i and, while away, the reason (serv or charge). Level 1 of UAV i sees (f_i, r_i, G, l_i, c_i) (eq. 13); "
-    "its preference is the best of its bids. The central state (eq. 19) is G, the previous assignment, the fault "
-    "classes of f_i (healthy 1, partial 2..4, severe 5..18), the preferences (for a UAV that is away: the reason "
-    "it left, which the central model freezes) and d_i. The next state follows the model: a UAV given goal j "
+    "its preference is the best of its bids. The central state (eq. 19) is G, the previous assignment, the "
+    "fault indices f_i and d_i (a UAV preferring charge enters as away charging); the central model derives "
+    "each UAV's bids from level 1 at the state this implies. The next state follows the model: a UAV given goal j "
     "flies there and achieves an open goal with 0.9 / 0.2 / 0 by class if r_{j,i} = 1 (eq. 17), stays committed "
     "while the goal is open; an unassigned UAV that prefers serv or charge leaves for the base and is back with "
     "return_prob, repaired (f = 1) or charged (all r = 1); every other available UAV's fault follows the 18 x 18 "
