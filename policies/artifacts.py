@@ -366,8 +366,11 @@ class Policies:
         faults: Sequence[int],
         preferences: Sequence[int],
         available: Sequence[bool],
+        range_flags: Sequence[Sequence[int]] | None = None,
     ) -> tuple[int, ...]:
-        """Optimal assignment (eq. 12) for the central state (faults are indices 1..18). The central state
+        """Optimal assignment (eq. 12) for the central state (faults are indices 1..18). With `range_flags`
+        (z lists of k flags) an assignment that sends a UAV to a goal out of its range is replaced by the
+        best feasible one (eq. 8; policies.simulate.feasible_choice). The central state
         derives the bids from level 1 at full range, so a UAV whose own preference is `charge` (its range
         is low) enters it as away charging (docs/model.md section 4); other preferences are not needed."""
         z, k = self.model.z, self.model.k
@@ -387,7 +390,16 @@ class Policies:
         avail = [a and int(p) != k + 1 if isinstance(a, bool | np.bool_) else a
                  for a, p in zip(available, preferences, strict=False)]  # fmt: skip
         s = central_state_index(self.model, goals, assignment, [int(f) for f in faults], avail)
-        return self.actions[int(self.central_policy[s])]
+        mu = self.actions[int(self.central_policy[s])]
+        if range_flags is None:
+            return mu
+        from policies.simulate import feasible, feasible_choice
+
+        r = np.array([[int(x) for x in row] for row in range_flags], dtype=np.int64).reshape(1, z, k)
+        av = np.array([[bool(a) for a in available]])
+        if feasible(np.array([[mu]]), r, av)[0, 0]:
+            return mu
+        return tuple(int(x) for x in feasible_choice(self, np.array([s]), r, av)[0])
 
     def query(self, situation: Any) -> dict[str, Any]:
         """Answer one `policy query` situation (JSON in/out, docs/model.md); errors name the bad field."""

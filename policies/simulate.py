@@ -193,7 +193,9 @@ class MdpPolicy:
     flag is 1 in the level-1 inputs. The simulator still applies the true faults and ranges.
     """
 
-    def __init__(self, pol: Policies, name: str = "MDP", blind_faults: bool = False, blind_ranges: bool = False):
+    def __init__(self, pol: Policies, name: str = "MDP", blind_faults: bool = False, blind_ranges: bool = False,
+                 feasibility: bool = True):  # fmt: skip
+        self.feasibility = feasibility and not blind_ranges
         self.pol = pol
         self.model = pol.model
         self.name = name
@@ -246,8 +248,60 @@ class MdpPolicy:
         return np.asarray(self._cspace.encode(vals), dtype=np.int64).reshape(-1)
 
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """The central policy's assignment (eq. 12) for each central state."""
-        return self._actions[self._policy[self.central_index(world, prefs)]]
+        """The central policy's assignment (eq. 12) for each central state; where it would send a UAV to a
+        goal out of its range (the central state has no range flags), the best feasible assignment by the
+        saved values instead (eq. 8's feasibility flags, `feasible_choice`)."""
+        s = self.central_index(world, prefs)
+        mu = self._actions[self._policy[s]]
+        ok = feasible(mu[:, None, :], world.ranges, world.available)[:, 0]
+        if self.feasibility and not ok.all():
+            bad = np.flatnonzero(~ok)
+            mu = mu.copy()
+            mu[bad] = feasible_choice(self.pol, s[bad], world.ranges[bad], world.available[bad])
+        return mu
+
+
+def feasible(mu: np.ndarray, ranges: np.ndarray, available: np.ndarray) -> np.ndarray:
+    """eq. 8 for assignments: (N, A) True where every available UAV given goal j has r_j = 1; mu is (N or 1,
+    A, z), ranges (N, z, k), available (N, z)."""
+    j = np.maximum(mu - 1, 0)  # (N, A, z)
+    z = ranges.shape[1]
+    r = ranges[np.arange(len(ranges))[:, None, None], np.arange(z)[None, None, :], j]  # (N, A, z)
+    return np.all((mu == 0) | (r > 0) | ~available[:, None, :], axis=2)
+
+
+_Q_CACHE: dict[str, Any] = {}
+
+
+def central_q(pol: Policies, states: np.ndarray) -> np.ndarray:
+    """Q(s, mu) (solver sign, larger is better) of every central action at the given states from the saved
+    values: -J(s, mu) + gamma * E[V(s')] (eq. 10 one step)."""
+    key = pol.model.hash + str(pol.path)
+    if _Q_CACHE.get("key") != key:
+        from policies.central import build_central
+
+        cm = build_central(pol.model, np.asarray(pol.bids))
+        _Q_CACHE.clear()
+        _Q_CACHE.update(key=key, cm=cm, cost=[cm.mdp.full_cost(a) for a in range(len(cm.actions))])
+    cm, cost = _Q_CACHE["cm"], _Q_CACHE["cost"]
+    v = np.asarray(pol.central_value, dtype=np.float64)
+    states = np.asarray(states, dtype=np.int64)
+    q = np.empty((len(states), len(cm.actions)))
+    for a in range(len(cm.actions)):
+        rows, nxt, p = cm.mdp.distribution(a, states)
+        q[:, a] = -cost[a][states] + pol.model.gamma * np.bincount(rows, p * v[nxt], minlength=len(states))
+    return q
+
+
+def feasible_choice(pol: Policies, states: np.ndarray, ranges: np.ndarray, available: np.ndarray) -> np.ndarray:
+    """The best assignment by Q among those eq. 8 allows (ties to the first action), per state."""
+    acts = np.array(pol.actions, dtype=np.int64)
+    q = central_q(pol, states)
+    ok = feasible(acts[None], ranges, available)
+    q = np.where(ok, q, -np.inf)
+    best = q.max(axis=1, keepdims=True)
+    pick = np.argmax(q >= best - TIE_RTOL * (1.0 + np.abs(best)), axis=1)
+    return acts[pick]
 
 
 def central_available(world: World, prefs: np.ndarray, k: int) -> np.ndarray:

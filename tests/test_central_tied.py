@@ -165,3 +165,29 @@ def test_export_path_unwritable_refused_before_solving(tmp_path: Path) -> None:
     ro.write_text("x")
     with pytest.raises(ArtifactError, match="not a directory"):
         check_writable(ro / "sub")
+
+
+def test_out_of_range_goals_are_never_assigned_eq_8(operation: Policies) -> None:
+    """The central state has no range flags; the MDP's assignment is filtered by eq. 8's feasibility: from
+    random starts (a quarter of the range flags 0) no available UAV is sent to a goal out of its range,
+    which the unfiltered policy does, and the filtered MDP's cost is lower on the same seeds."""
+    from policies.simulate import random_world
+
+    seeds = np.arange(120)
+    w0 = random_world(operation.model, seeds)
+    out = {}
+    for feas in (True, False):
+        tr = run_batch(operation, MdpPolicy(operation, feasibility=feas), w0, seeds, 30)
+        j = np.maximum(tr.assignment.astype(int) - 1, 0)
+        r = np.take_along_axis(tr.ranges, j[..., None], axis=3)[..., 0]
+        out[feas] = (int(((tr.assignment > 0) & tr.available & (r == 0)).sum()), tr.discounted_cost())
+    assert out[True][0] == 0 and out[False][0] > 0
+    assert out[True][1].mean() < out[False][1].mean()
+    # the station's look-up does the same when it is given the range flags
+    g, prev = [2, 2, 1], [0, 0]
+    free = operation.central_assignment(g, prev, [1, 1], [1, 1], [True, True])
+    j = free[0] - 1 if free[0] else free[1] - 1
+    ranges = [[1, 1, 1], [1, 1, 1]]
+    ranges[0 if free[0] else 1][j] = 0
+    got = operation.central_assignment(g, prev, [1, 1], [1, 1], [True, True], range_flags=ranges)
+    assert all(a == 0 or ranges[i][a - 1] == 1 for i, a in enumerate(got)) and got != free
