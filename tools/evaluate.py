@@ -672,6 +672,7 @@ def page(res_model: Result, res_drain: Result, drain: float, grid: list[dict[str
         ]
     lines += ["## MAVLink closed loop (station + mock fleet, random faults)", "", *mav, ""]
     lines += interpretation(res_model, res_drain, grid, charge_share)
+    lines += tied_notes(res_model, res_drain)
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -690,6 +691,42 @@ def sens_findings(grid: list[dict[str, Any]]) -> list[str]:
             f"{hi[1]['healthy_to_partial']:g}, achieve {hi[1]['achieve'][0]:g}/{hi[1]['achieve'][1]:g})."
         )
     return out
+
+
+def tied_notes(res_model: Result, res_drain: Result) -> list[str]:
+    """What issue 13 changed and what it shows (the tied central model, profiles, eq. 8 feasibility)."""
+    b, g, my = res_model.pooled("MDP"), res_model.pooled("greedy"), res_model.pooled(MYOPIC)
+    bd, gd = res_drain.pooled("MDP"), res_drain.pooled("greedy")
+    pa = res_model.pooled(ABLATION)
+    return [
+        "",
+        "## The tied central model (issue 13)",
+        "",
+        "The MDP row is the **operation profile** of the tied model: the central level's preferences are level "
+        "1's at the implied level-1 state, it pays our switching cost for taking a healthy UAV off an open goal, "
+        "never assigns an achieved goal, and a healthy UAV pays no f(f, r) for its range (docs/model.md section "
+        "4). Its assignment is filtered by eq. 8's feasibility (no available UAV sent to a goal out of range; "
+        "the central state itself has no range flags).",
+        "",
+        f"* **Planning ahead** is what the central MDP adds: the myopic central level (gamma = 0, same bids) "
+        f"{verdict(my['cost'] - b['cost']).replace('the MDP', 'the MDP')}; it behaves like Hungarian (it takes "
+        "the preferred goals of the bids and leaves high goals for later).",
+        f"* **MDP vs greedy**: greedy {verdict(g['cost'] - b['cost'])} on the model's dynamics and "
+        f"{verdict(gd['cost'] - bd['cost'])} under battery drain. Why not better: with two UAVs, three goals, "
+        "achievement 0.9 for a healthy UAV and service that repairs in one return, greedy's rule (healthy UAVs "
+        "to the nearest highest-priority reachable goal, faulty ones to service, empty ones to charge) is what "
+        "the optimal policy does in almost every reachable state; the only systematic difference is that the "
+        f"MDP also sends partially faulty UAVs ({ci(b['faulty'])[0]:.2f} such assignments per episode; they "
+        "achieve with 0.2 and cost h1 = 50), which pays off only slightly. We did not tune the baselines down.",
+        "* **What the tie exposed**: before the eq. 8 filter the MDP was significantly *worse* than greedy from "
+        "random starts (`gcs-assign simulate --start random --episodes 300 --epochs 60`: greedy - MDP = -682 +- "
+        "314; 240 assignments of an available UAV to a goal out of its range in 300 episodes), because eq. 19 "
+        "has no range flags and the implied level-1 state assumes full range. With the filter: -55 +- 91 (not "
+        "significant), 0 such assignments (tests/test_central_tied.py).",
+        f"* **Paper vs operation profile** on these dynamics: the paper profile {verdict(pa['cost'] - b['cost'])}: "
+        "the profile's gains are in the MAVLink loop (no re-flown achieved goals, no abandoned sweeps), where "
+        "a reassignment costs transit time and battery that the model's one-epoch transitions do not charge.",
+    ]
 
 
 def interpretation(res_model: Result, res_drain: Result, grid: list[dict[str, Any]] | None,
