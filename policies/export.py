@@ -29,11 +29,28 @@ def level_mdp(model: Model, level: str) -> FactoredMDP:
     """The factored MDP of one level ('uav' or 'central')."""
     if level == "uav":
         return build_uav(model).mdp
-    if level == "central":  # built from the level-1 bids (solved here: the central preferences are level 1's)
-        from policies.artifacts import solve_uav
-
-        return build_central(model, solve_uav(model).bids).mdp
+    if level == "central":
+        return _central_blocks(model)[0].mdp
     raise ExportError(f"level: {level!r} is not one of {', '.join(LEVELS)}")
+
+
+def _central_blocks(model: Model) -> tuple[Any, np.ndarray]:
+    """The central model on fault blocks (the exact lumping of the 18-index model; 18 indices per UAV make
+    the explicit matrices too large even for tiny) and, per block state, the 18-index state it stands for
+    (each block by its first fault index). Built from the level-1 bids, solved here."""
+    from policies.artifacts import solve_uav
+    from policies.central import fault_blocks
+    from policies.spaces import central_space
+
+    bids = solve_uav(model).bids
+    blocks = fault_blocks(model, bids)
+    cm = build_central(model, bids, blocks)
+    rep = np.array([int(np.flatnonzero(blocks == b)[0]) + 1 for b in range(int(blocks.max()) + 1)])
+    dec = cm.space.decode(np.arange(cm.space.size))
+    full = dict(dec)
+    for i in range(model.z):
+        full[f"f{i + 1}"] = rep[np.asarray(dec[f"f{i + 1}"]) - 1]
+    return cm, np.asarray(central_space(model).encode(full), dtype=np.int64)
 
 
 def check_exportable(model: Model, level: str, limit: int = MAX_EXPORT_NONZEROS) -> tuple[int, int, int]:
@@ -72,8 +89,11 @@ def export_npz(model: Model, level: str, out: str | Path, policies_dir: str | Pa
             arrays["values"] = np.asarray(pol.uav_value, dtype=np.float64)
             arrays["policy"] = np.asarray(pol.uav_policy, dtype=np.int64)
         else:
-            arrays["values"] = np.asarray(pol.central_value, dtype=np.float64)
-            arrays["policy"] = np.asarray(pol.central_policy, dtype=np.int64)
+            states = _central_blocks(model)[1]
+            arrays["values"] = np.asarray(pol.central_value, dtype=np.float64)[states]
+            arrays["policy"] = np.asarray(pol.central_policy, dtype=np.int64)[states]
+    if level == "central":
+        arrays["full_state"] = _central_blocks(model)[1]  # the 18-index central state of each row
     path = Path(out)
     with open(path, "wb") as fh:  # np.savez would append .npz to a name without it
         np.savez(fh, **arrays)

@@ -83,10 +83,17 @@ def test_h3_and_depletions(pol: Policies) -> None:
     w = make_world(TINY, [0, 2], [1, 1], [[1, 0], [1, 1]], available=[True, False], away_pref=[NONE, CHARGE])
     tr = run_batch(pol, Scripted([(2, 1)]), w, [0], 1, mode=True)
     assert tr.ref_prefs[0, 0].tolist()[1] == CHARGE
-    p0 = int(tr.ref_prefs[0, 0, 0])
-    h2_uav1 = 0 if p0 == G2 else (1 if p0 < K else 2)
-    # goal 2 high; UAV 1 healthy sent to goal 2; UAV 2 away (charging) given goal 1: h1 0 + h2 2 + h3 20
-    assert tr.cost[0, 0] == pytest.approx(100 * 2 * E**2 + h2_uav1 + 0 + 2 + 20)
+    from policies.central import build_central
+
+    cm = build_central(TINY, np.asarray(pol.bids))
+    h2 = TINY.central.h2
+    d1 = int(tr.ref_prefs[0, 0, 0] != CHARGE)  # a UAV preferring charge is away charging in the central state
+    r1 = int(cm.rank[(0, 2, 0, cm.pack_u(d1, 1), 2)])  # UAV 1 at the base given goal 2
+    r2 = int(cm.rank[(0, 2, 0, cm.pack_u(0, 1), 1)])  # UAV 2 away given goal 1
+    # goal 2 high; UAV 1 healthy sent to goal 2 (h3 if it is read as away); UAV 2 away (charging) given the
+    # achieved goal 1: h1 0 + h2 + h3 20 + our achieved_cost (operation profile)
+    want = 100 * 2 * E**2 + h2[r1] + 20 * (1 - d1) + h2[r2] + 20 + TINY.central.achieved_cost
+    assert tr.cost[0, 0] == pytest.approx(want)
     m = ev.episode_metrics(tr)
     assert m["depletions"][0] == 1  # UAV 1 has r_2 = 0
     assert tr.goals[0, 1].tolist() == [0, 2]  # not achieved
@@ -107,7 +114,7 @@ def test_censoring_and_ci() -> None:
     assert m["t_all"].tolist() == [3, 2]
     x = np.array([1.0, 2.0, 3.0, 4.0])
     mean, half = ev.ci(x)
-    assert mean == 2.5 and half == pytest.approx(1.959963984540054 * np.std(x, ddof=1) / 2)
+    assert mean == 2.5 and half == pytest.approx(3.182446305284263 * np.std(x, ddof=1) / 2)  # t(0.975, 3)
 
 
 def test_station_metrics_discount_in_time(pol: Policies) -> None:

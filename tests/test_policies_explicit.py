@@ -37,7 +37,10 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict:
 @pytest.mark.parametrize("level", LEVELS)
 def test_export_layout_and_rows(tiny: dict, level: str) -> None:
     gamma, cost, mats, data = tiny[level]
-    n = TINY.n_uav_states if level == "uav" else TINY.n_central_states
+    # central: exported on fault blocks (the exact lumping), each row standing for one 18-index state
+    n = TINY.n_uav_states if level == "uav" else len(data["full_state"])
+    if level == "central":
+        assert n < TINY.n_central_states and len(np.unique(data["full_state"])) == n
     n_act = TINY.k + 3 if level == "uav" else 7
     assert gamma == 0.95 and cost.shape == (n, n_act)
     assert data["values"].shape == (n,) and data["policy"].shape == (n,)
@@ -103,7 +106,7 @@ def test_too_large_models_are_refused(tmp_path: Path, capsys: pytest.CaptureFixt
     paper = preset("paper")
     with pytest.raises(ExportError, match="124,416 states"):
         check_exportable(paper, "uav")
-    with pytest.raises(ExportError, match="559,872 states"):
+    with pytest.raises(ExportError, match="27,648 states"):
         export_npz(paper, "central", tmp_path / "x.npz")
     assert main(["policy", "export", "--preset", "paper", "--level", "uav", "--out", str(tmp_path / "y.npz")]) == 2
     assert "124,416" in capsys.readouterr().err
