@@ -134,8 +134,8 @@ def test_operation_first_decision_case_1(operation: Policies) -> None:
 
 
 def test_three_uavs_three_goals_build_and_solve_exactly_on_fault_blocks(paper: Policies) -> None:
-    """Issue 14's z = 3, k = 3: the central model on the level-1 fault blocks builds and iterates; for z = 2
-    its solved values equal the 18-index model's (the block model is the exact lumping)."""
+    """Issue 14's z = 3, k = 3: the central model on the level-1 fault blocks builds (884,736 states); for
+    z = 2 its solved values equal the 18-index model's (the block model is the exact lumping)."""
     m2 = paper.model
     blocks = fault_blocks(m2, paper.bids)
     assert blocks[0] == 0 and blocks.max() + 1 < 18
@@ -150,8 +150,9 @@ def test_three_uavs_three_goals_build_and_solve_exactly_on_fault_blocks(paper: P
     m3 = model_from_dict({**m2.to_dict(), "z": 3, "name": "three"})
     cm3 = build_central(m3, paper.bids, blocks)
     assert cm3.mdp.n_states == 27 * 64 * (2 * (int(blocks.max()) + 1)) ** 3
-    r3 = FactoredSolver(cm3.mdp, lump_values=False).solve(max_iter=3)  # the full solve is a bench (issue 14)
-    assert r3.iterations == 3 and np.all(np.isfinite(r3.values)) and float(r3.values.max()) < 0
+    for facs in cm3.mdp.factors[:3]:  # every CPT row a distribution (the full solve is a bench, docs/model.md)
+        for f in facs:
+            assert f.deterministic or np.max(np.abs(f.table.sum(axis=-1) - 1)) < 1e-12
 
 
 def test_export_path_unwritable_refused_before_solving(tmp_path: Path) -> None:
