@@ -264,7 +264,8 @@ def table5(tr: dict[str, Any]) -> list[str]:
     rows += [
         "",
         "1. Two-goal assignments: both UAVs are always available and the goal left out is low or achieved in "
-        "90-96 % of the states (the rest: all three goals high, as the paper's parenthesis says). Two readings "
+        "most states (the table's last share; the rest: all three goals high, as the paper's parenthesis says). "
+        "Two readings "
         "differ from the paper. (a) *UAV 1's top preference is the goal it gets* holds only partly: when both UAVs "
         "prefer the same goal (same bids, as at the start of every Table 3 case) one of them gets another goal, and "
         f"which one is an exact tie broken by the paper's enumeration order ({M} section 4); a healthy available "
