@@ -238,8 +238,10 @@ class StationPolicy:
         faults: Sequence[int],
         preferences: Sequence[int],
         available: Sequence[bool],
+        range_flags: Sequence[Sequence[int]] | None = None,
     ) -> tuple[int, ...]:
-        """The baseline's assignment for this round (needs the round's z `uav_values` calls)."""
+        """The baseline's assignment for this round (needs the round's z `uav_values` calls; the ranges
+        come from those calls, `range_flags` is accepted for the station's look-up interface)."""
         m = self.model
         z = m.z
         recs = self._round[-z:]
