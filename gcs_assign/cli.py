@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "review": ("review", "summarise a recorded run (.rrd)"),
     "key": ("key", "make a MAVLink 2 signing key file (32 random bytes, mode 0600)"),
     "vehicle": ("vehicle", "operator actions on a vehicle of a running station (battery swap done)"),
+    "reproduce": ("reproduce", "the paper's section 4.2 trajectories from the paper profile"),
 }
 
 

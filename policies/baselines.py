@@ -238,8 +238,10 @@ class StationPolicy:
         faults: Sequence[int],
         preferences: Sequence[int],
         available: Sequence[bool],
+        range_flags: Sequence[Sequence[int]] | None = None,
     ) -> tuple[int, ...]:
-        """The baseline's assignment for this round (needs the round's z `uav_values` calls)."""
+        """The baseline's assignment for this round (needs the round's z `uav_values` calls; the ranges
+        come from those calls, `range_flags` is accepted for the station's look-up interface)."""
         m = self.model
         z = m.z
         recs = self._round[-z:]
@@ -267,3 +269,44 @@ class StationPolicy:
 def all_baselines(pol: Policies) -> list[BatchPolicy]:
     """The MDP and the four baselines of issue 7, in report order."""
     return [MdpPolicy(pol), Greedy(pol.model), Hungarian(pol), fault_blind(pol), battery_blind(pol)]
+
+
+PLANNERS = ("exact", "rollout", "greedy", "hungarian")
+
+
+class PlannerError(RuntimeError):
+    """A planner named on the command line whose module is not installed (one-line message)."""
+
+
+def make_planner(name: str, pol: Policies) -> BatchPolicy:
+    """The planner of `gcs-assign simulate --planner NAME`: exact (the solved MDP), greedy, Hungarian, or
+    rollout (`policies.rollout.RolloutPlanner(pol)`, which implements `policies.simulate.BatchPolicy`)."""
+    if name == "exact":
+        return MdpPolicy(pol, "exact")  # the name is only a label: run_batch still shares its reference
+    if name == "greedy":
+        return Greedy(pol.model)
+    if name == "hungarian":
+        return Hungarian(pol)
+    if name == "rollout":
+        try:
+            from policies.rollout import RolloutPlanner  # type: ignore[import-not-found]
+        except ImportError:
+            raise PlannerError("planner 'rollout' needs policies.rollout, which is not installed yet") from None
+        return RolloutPlanner(pol)  # type: ignore[no-any-return]
+    raise PlannerError(f"unknown planner {name!r} (choose from {', '.join(PLANNERS)})")
+
+
+def myopic(pol: Policies, name: str = "MDP myopic (gamma = 0)") -> MdpPolicy:
+    """The central level with gamma = 0: per central state the assignment of least immediate eq. 21 cost
+    (ties to the lowest action index), on the same level-1 bids; isolates what planning ahead adds."""
+    import copy
+
+    from policies.central import build_central
+
+    cm = build_central(pol.model, np.asarray(pol.bids))
+    costs = np.stack([cm.mdp.full_cost(a) for a in range(len(cm.actions))], axis=1)
+    best = costs.min(axis=1, keepdims=True)
+    choice = np.argmax(costs <= best + 1e-10 * (1.0 + np.abs(best)), axis=1).astype(np.int8)
+    p2 = copy.copy(pol)
+    p2.central_policy = choice
+    return MdpPolicy(p2, name)

@@ -32,15 +32,14 @@ sys.path.insert(0, str(ROOT))
 
 from gcs_assign.commands.simulate import load  # noqa: E402
 from policies.artifacts import ArtifactError, Policies, load_policies, solve_to_dir  # noqa: E402
-from policies.baselines import Greedy, Hungarian, StationPolicy, battery_blind, fault_blind  # noqa: E402
-from policies.central import h_uav  # noqa: E402
+from policies.baselines import Greedy, Hungarian, StationPolicy, battery_blind, fault_blind, myopic  # noqa: E402
 from policies.config import Model, model_from_dict  # noqa: E402
-from policies.simulate import CASES, BatchPolicy, MdpPolicy, Trace, case_world, run_batch  # noqa: E402
+from policies.simulate import CASES, BatchPolicy, MdpPolicy, Trace, case_world, central_h_table, run_batch  # noqa: E402
 from policies.uav import fault_classes  # noqa: E402
 
 ORDER = ("MDP", "greedy", "Hungarian", "MDP fault-blind", "MDP battery-blind")
 NOFAULT = "MDP fault-blind, solved expecting no faults"  # fault-blind inputs, level 1 and 2 solved with no faults
-ABLATION = "MDP, no range cost when healthy"  # level 1 solved with f(f, r) = 0 for f in 1..4 (docs/evaluation.md)
+ABLATION = "MDP, paper profile"  # both levels solved in the paper profile (docs/model.md section 4, "Profiles")
 Z95 = 1.959963984540054
 MAV_BEGIN, MAV_END = "<!-- mavlink:begin -->", "<!-- mavlink:end -->"
 
@@ -78,11 +77,14 @@ def episode_metrics(tr: Trace) -> dict[str, np.ndarray]:
 
 
 def ci(x: np.ndarray) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % normal confidence interval."""
+    """Mean and the half-width of its 95 % interval with the t quantile (n - 1 degrees of freedom)."""
+    from scipy import stats
+
     x = np.asarray(x, dtype=np.float64)
     if len(x) < 2:
         return float(x.mean()) if len(x) else math.nan, math.nan
-    return float(x.mean()), float(Z95 * x.std(ddof=1) / math.sqrt(len(x)))
+    tq = float(stats.t.ppf(0.975, len(x) - 1))
+    return float(x.mean()), float(tq * x.std(ddof=1) / math.sqrt(len(x)))
 
 
 def fmt_ci(x: np.ndarray, digits: int = 1) -> str:
@@ -130,8 +132,10 @@ def evaluate(
 
 
 def ablation_model() -> Model:
-    """The paper model with Table 2's f(f, r) = 50 (r_1 + ... + r_k) for f in 1..4 set to 0 (level 1 only)."""
-    return model_from_dict({"base": "paper", "name": "paper-no-range-cost", "uav": {"fault_cost": [0, 200, 500]}})
+    """The paper profile of the model: Table 2's f(f, r) as printed, no switching cost, achieved goals allowed."""
+    from policies.config import preset
+
+    return preset("paper", "paper")
 
 
 def nofault_model() -> Model:
@@ -139,7 +143,8 @@ def nofault_model() -> Model:
     return model_from_dict({"base": "paper", "name": "paper-no-faults", "faults": {"healthy_to_partial": 0.0}})
 
 
-EXTRA = (NOFAULT, ABLATION)
+MYOPIC = "MDP myopic (gamma = 0)"  # the central level with gamma = 0 on the same bids (issue 13)
+EXTRA = (MYOPIC, NOFAULT, ABLATION)
 
 
 def main_table(res: Result, names: tuple[str, ...] = (*ORDER, *EXTRA)) -> list[str]:
@@ -389,6 +394,7 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
     from gcs_assign.decide import commitment_of
 
     m = ref.model
+    h_tab = central_h_table(m, ref.bids)
     lg = -math.log(m.gamma)
     cost = 0.0
     faulty = severe = 0
@@ -406,7 +412,9 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
             v = ref.uav_values(u.fault, u.range_flags, d.goals, u.location, c)
             p = ref.preference(v, c, d.goals)
             phi = m.fault_class(u.fault)
-            j_cost += h_uav(m, int(u.available), phi, p, eff[i])
+            d_c = int(u.available and p != m.k + 1)  # the central state's availability (away charging)
+            gi = sum(g * 3 ** (m.k - 1 - j) for j, g in enumerate(d.goals))
+            j_cost += float(h_tab[eff[i], gi, prev[i], d_c * 18 + u.fault - 1])  # eq. 21 H of the tied model
             if u.available and eff[i] > 0 and u.fault != 1:
                 faulty += 1
                 severe += int(phi == 2)
@@ -430,10 +438,15 @@ def station_metrics(st: Any, ref: Policies) -> dict[str, float]:
     }
 
 
-def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, say: Callable[[str], None]
-                 ) -> dict[str, list[dict[str, float]]]:  # fmt: skip
-    """`episodes` runs per policy of the station + mock fleet (case i % 3 + 1, mock seed i)."""
+MAV_POLICIES = ("MDP", "greedy", "Hungarian")  # issue 13: the MAVLink loop compares these
+
+
+def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, say: Callable[[str], None],
+                 save: Path | None = None) -> dict[str, list[dict[str, float]]]:  # fmt: skip
+    """`episodes` runs per policy of the station + mock fleet (case i % 3 + 1, mock seed i); every finished
+    episode is appended to `save` (JSON lines) so a run cut short keeps its data."""
     import argparse as ap
+    import json
 
     from gcs_assign.commands.demo import execute
 
@@ -441,7 +454,7 @@ def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, sa
     with tempfile.TemporaryDirectory(prefix="gcs-eval-") as tmpd:
         tmp = Path(tmpd)
         scen = scenario_files(tmp)
-        for p in policies_for(pol):
+        for p in [q for q in policies_for(pol) if q.name in MAV_POLICIES]:
             station_pol = pol if p.name == "MDP" else StationPolicy(p, pol.model)
             out[p.name] = []
             for i in range(episodes):
@@ -458,6 +471,9 @@ def mavlink_eval(pol: Policies, episodes: int, speed: float, max_wall: float, sa
                 met["case"] = float(case)
                 met["wall_s"] = time.monotonic() - t0
                 out[p.name].append(met)
+                if save is not None:
+                    with open(save, "a", encoding="utf-8") as fh:
+                        fh.write(json.dumps({"policy": p.name, "episode": i, **met}) + "\n")
                 say(
                     f"  mavlink {p.name} episode {i} (case {case}): done {bool(met['done'])}, "
                     f"{met['decisions']:.0f} decisions, {met['sim_s']:.0f} s sim, {met['wall_s']:.0f} s wall"
@@ -522,10 +538,10 @@ def mavlink_section(res: dict[str, list[dict[str, float]]], episodes: int, speed
             else "None of the paired differences vs the MDP excludes 0 at 95 %."
         ),
         "",
-        "With this few episodes the intervals are wide (the t-quantile for 4 degrees of freedom is 2.8, the table "
-        "uses 1.96), and the pairing is loose (the mock's random faults arrive in flight time, which differs "
-        "between policies): read the MAVLink rows as a check of the model-level ranking in the real loop "
-        "(telemetry, event-based epochs, sweeps of finite duration, real battery drain), not as estimates.",
+        "Intervals use the t quantile with n - 1 degrees of freedom. The pairing is loose (the mock's random "
+        "faults arrive in flight time, which differs between policies): read the MAVLink rows as a check of the "
+        "model-level ranking in the real loop (telemetry, event-based epochs, sweeps of finite duration, real "
+        "battery drain).",
         MAV_END,
     ]
     return rows
@@ -578,11 +594,14 @@ def page(res_model: Result, res_drain: Result, drain: float, grid: list[dict[str
         "* *MDP battery-blind*: the same solved policies with all range flags 1 in the level-1 inputs.",
         f"* *{NOFAULT}*: the other reading of 'solved without fault awareness': both levels solved with "
         "`faults.healthy_to_partial = 0` (the model never expects a fault) and fed healthy inputs.",
-        f"* *{ABLATION}* (ablation, not a baseline): level 1 solved with Table 2's f(f, r) set to 0 for f in "
-        "1..4 (a healthy UAV pays nothing for its range flags), the central level unchanged; it isolates the "
-        "effect of reading f(f, r) as printed (docs/model.md section 3).",
+        f"* *{MYOPIC}*: the central level with gamma = 0 on the same level-1 bids: each epoch the assignment of "
+        "least immediate eq. 21 cost (ties to the first action); it isolates what planning ahead adds.",
+        f"* *{ABLATION}* (ablation, not a baseline): both levels solved in the paper profile (Table 2's f(f, r) "
+        "as printed, no switching cost, achieved goals allowed; docs/model.md section 4, 'Profiles'); it "
+        "isolates what the operation profile changes.",
         "",
-        "**Metrics** (per episode; mean ± 95 % normal CI = 1.96 s / sqrt(n); Δ vs MDP is the paired difference):",
+        "**Metrics** (per episode; mean ± 95 % CI with the t quantile, t s / sqrt(n); Δ vs MDP is the paired "
+        "difference):",
         "",
         "* *discounted cost*: sum over t < T of gamma^t J(s_t, mu_t), eq. 21 with H = h1 + h2 + h3 "
         "([model.md](model.md) section 4, 'Cost'), evaluated on the true central state: true goals, fault classes "
@@ -653,6 +672,7 @@ def page(res_model: Result, res_drain: Result, drain: float, grid: list[dict[str
         ]
     lines += ["## MAVLink closed loop (station + mock fleet, random faults)", "", *mav, ""]
     lines += interpretation(res_model, res_drain, grid, charge_share)
+    lines += tied_notes(res_model, res_drain)
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -671,6 +691,42 @@ def sens_findings(grid: list[dict[str, Any]]) -> list[str]:
             f"{hi[1]['healthy_to_partial']:g}, achieve {hi[1]['achieve'][0]:g}/{hi[1]['achieve'][1]:g})."
         )
     return out
+
+
+def tied_notes(res_model: Result, res_drain: Result) -> list[str]:
+    """What issue 13 changed and what it shows (the tied central model, profiles, eq. 8 feasibility)."""
+    b, g, my = res_model.pooled("MDP"), res_model.pooled("greedy"), res_model.pooled(MYOPIC)
+    bd, gd = res_drain.pooled("MDP"), res_drain.pooled("greedy")
+    pa = res_model.pooled(ABLATION)
+    return [
+        "",
+        "## The tied central model (issue 13)",
+        "",
+        "The MDP row is the **operation profile** of the tied model: the central level's preferences are level "
+        "1's at the implied level-1 state, it pays our switching cost for taking a healthy UAV off an open goal, "
+        "never assigns an achieved goal, and a healthy UAV pays no f(f, r) for its range (docs/model.md section "
+        "4). Its assignment is filtered by eq. 8's feasibility (no available UAV sent to a goal out of range; "
+        "the central state itself has no range flags).",
+        "",
+        f"* **Planning ahead** is what the central MDP adds: the myopic central level (gamma = 0, same bids) "
+        f"{verdict(my['cost'] - b['cost']).replace('the MDP', 'the MDP')}; it behaves like Hungarian (it takes "
+        "the preferred goals of the bids and leaves high goals for later).",
+        f"* **MDP vs greedy**: greedy {verdict(g['cost'] - b['cost'])} on the model's dynamics and "
+        f"{verdict(gd['cost'] - bd['cost'])} under battery drain. Why not better: with two UAVs, three goals, "
+        "achievement 0.9 for a healthy UAV and service that repairs in one return, greedy's rule (healthy UAVs "
+        "to the nearest highest-priority reachable goal, faulty ones to service, empty ones to charge) is what "
+        "the optimal policy does in almost every reachable state; the only systematic difference is that the "
+        f"MDP also sends partially faulty UAVs ({ci(b['faulty'])[0]:.2f} such assignments per episode; they "
+        "achieve with 0.2 and cost h1 = 50), which pays off only slightly. We did not tune the baselines down.",
+        "* **What the tie exposed**: before the eq. 8 filter the MDP was significantly *worse* than greedy from "
+        "random starts (`gcs-assign simulate --start random --episodes 300 --epochs 60`: greedy - MDP = -682 +- "
+        "314; 240 assignments of an available UAV to a goal out of its range in 300 episodes), because eq. 19 "
+        "has no range flags and the implied level-1 state assumes full range. With the filter: -55 +- 91 (not "
+        "significant), 0 such assignments (tests/test_central_tied.py).",
+        f"* **Paper vs operation profile** on these dynamics: the paper profile {verdict(pa['cost'] - b['cost'])}: "
+        "the profile's gains are in the MAVLink loop (no re-flown achieved goals, no abandoned sweeps), where "
+        "a reassignment costs transit time and battery that the model's one-epoch transitions do not charge.",
+    ]
 
 
 def interpretation(res_model: Result, res_drain: Result, grid: list[dict[str, Any]] | None,
@@ -696,17 +752,13 @@ def interpretation(res_model: Result, res_drain: Result, grid: list[dict[str, An
         f"* **Battery awareness** matters where range is lost: in case 3 of the model dynamics the battery-blind "
         f"MDP makes {ci(bbm['depletions'])[0]:.1f} depletion assignments per episode (the MDP none), under the drain "
         f"stress {ci(bb['depletions'])[0]:.1f} against the MDP's {ci(bd['depletions'])[0]:.1f}.",
-        f"* **Battery drain, MDP vs greedy**: greedy {verdict(gd['cost'] - bd['cost'])}. The MDP was solved for "
-        "persistent range, and with f(f, r) as printed in Table 2 (50 per range flag and epoch for a healthy UAV) "
-        f"charging restores flags that cost more than the out-of-range goals they bring back: only "
-        f"{100 * charge_share:.1f} % of the healthy level-1 states with goals open but none in reach prefer "
-        "charge (docs/paper-reproduction.md, Table 4), and a committed UAV that lost its range keeps 'continuing' "
-        "to a goal it cannot reach, which the central level assigns (its state has no range flags, only the "
-        "preference). The ablation row (level 1 solved with f(f, r) = 0 for f in 1..4, central level unchanged) "
-        f"makes {ci(ab['depletions'])[0]:.2f} depletion assignments per episode and "
-        f"{verdict(ab['cost'] - bd['cost']).replace('the MDP', 'the paper MDP')}, and greedy "
-        f"{verdict(gd['cost'] - ab['cost']).replace('the MDP', 'the ablation')}: what separates the MDP from "
-        "greedy under drain is this reading of f(f, r) (docs/model.md section 3, note on f(f, r)).",
+        f"* **Battery drain, MDP vs greedy**: greedy {verdict(gd['cost'] - bd['cost'])}. The MDP (operation "
+        "profile) was solved for persistent range; a UAV whose level-1 preference is charge enters the central "
+        "state as away charging, so the central level never assigns it. The paper-profile row (f(f, r) as "
+        f"printed, no switching cost) makes {ci(ab['depletions'])[0]:.2f} depletion assignments per episode and "
+        f"{verdict(ab['cost'] - bd['cost']).replace('the MDP', 'the operation MDP')} "
+        f"({100 * charge_share:.1f} % of the healthy level-1 states with goals open but none in reach prefer "
+        "charge in the solved level 1).",
         f"* **Hungarian on the bids** {verdict(h['cost'] - b['cost'])}: the level-1 bids rank goals by eta_j g_j "
         "(eq. 15), so at the start it sends a UAV to the low-priority goal 3 (eta_3 g_3 = 100 = eta_1 g_1) instead "
         "of the high-priority goal 1; the central cost that weighs priorities (zeta_j g_j e^g_j, eq. 21) is not in "
@@ -740,6 +792,20 @@ def interpretation(res_model: Result, res_drain: Result, grid: list[dict[str, An
     return lines
 
 
+def load_mavlink(path: Path) -> dict[str, list[dict[str, float]]]:
+    """Saved MAVLink episodes (JSON lines of mavlink_eval) per policy, each list cut to the episodes every
+    policy finished (so the paired differences stay paired)."""
+    import json
+
+    out: dict[str, dict[int, dict[str, float]]] = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            r = json.loads(line)
+            out.setdefault(r.pop("policy"), {})[int(r.pop("episode"))] = r
+    common = set.intersection(*(set(v) for v in out.values())) if out else set()
+    return {name: [v[i] for i in sorted(common)] for name, v in out.items()}
+
+
 def keep_mavlink(path: Path) -> list[str] | None:
     """The MAVLink section of an existing page, if any."""
     if not path.exists():
@@ -766,6 +832,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=25.0, help="mock fleet speed-up (default 25)")
     ap.add_argument("--mavlink-max-wall", type=float, default=120.0, help="wall-time bound per MAVLink episode")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "evaluation.md")
+    ap.add_argument("--mavlink-save", type=Path, help="append each MAVLink episode's metrics here (JSON lines)")
+    ap.add_argument("--mavlink-load", type=Path, help="build the MAVLink section from saved JSON lines (no runs)")
     args = ap.parse_args(argv)
 
     def say(s: str) -> None:
@@ -777,10 +845,15 @@ def main(argv: list[str] | None = None) -> int:
     img.mkdir(parents=True, exist_ok=True)
     mav = keep_mavlink(args.out) or [MAV_BEGIN, "Not run yet (`python tools/evaluate.py --mavlink-episodes 5`).",
                                      MAV_END]  # fmt: skip
-    if args.mavlink_episodes > 0:
+    if args.mavlink_episodes > 0 or args.mavlink_load is not None:
         tm = time.perf_counter()
-        mres = mavlink_eval(pol, args.mavlink_episodes, args.speed, args.mavlink_max_wall, say)
-        mav = mavlink_section(mres, args.mavlink_episodes, args.speed)
+        if args.mavlink_load is not None:
+            mres = load_mavlink(args.mavlink_load)
+            n_ep = min(len(v) for v in mres.values())
+        else:
+            mres = mavlink_eval(pol, args.mavlink_episodes, args.speed, args.mavlink_max_wall, say, args.mavlink_save)
+            n_ep = args.mavlink_episodes
+        mav = mavlink_section(mres, n_ep, args.speed)
         say(f"evaluate: MAVLink part {time.perf_counter() - tm:.0f} s")
         if args.mavlink_only:
             text = args.out.read_text(encoding="utf-8")
@@ -793,6 +866,7 @@ def main(argv: list[str] | None = None) -> int:
     tm = time.perf_counter()
     pols = [
         *policies_for(pol),
+        myopic(pol),
         MdpPolicy(solved(nofault_model(), say), NOFAULT, blind_faults=True),
         MdpPolicy(solved(ablation_model(), say), ABLATION),
     ]
