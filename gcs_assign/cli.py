@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "goals": ("goals", "list or change goal priorities of a running station"),
     "status": ("status", "show the state of a running station"),
     "review": ("review", "summarise a recorded run (.rrd)"),
+    "mission": ("mission", "write generated missions (grid layout, goals spread, base in a corner)"),
 }
 
 

@@ -1,0 +1,92 @@
+"""Generated missions and models from a layout (issue 14, item 1)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from gcs_assign.cli import main
+from gcs_assign.layout_model import GridSpec, LayoutError, load_mission_model, mission_layout, write_mission
+from gcs_assign.mission import default_mission, load_mission
+from policies.config import load_model
+from policies.layout import default_priorities, goal_weights, grid_centroids, spread_goals, step_costs
+
+
+def test_mission_new_writes_a_mission_that_loads(tmp_path: Path) -> None:
+    out = tmp_path / "team.toml"
+    assert main(["mission", "new", "--vehicles", "3", "--goals", "4", "--rows", "3", "--cols", "4",
+                 "--cell-m", "100", "--origin", "47.0,8.5", "--out", str(out)]) == 0
+    m = load_mission(out)
+    assert (m.z, m.k, m.q) == (3, 4, 12)
+    assert m.sysids == (1, 2, 3)
+    assert m.base.region == 1 and m.base.en == (0.0, 0.0)  # the south-west corner
+    assert math.isclose(m.area.origin_lat, 47.0) and math.isclose(m.area.origin_lon, 8.5)
+    regions = [g.region for g in m.goals]
+    assert len(set(regions)) == 4 and 1 not in regions
+    assert m.initial_priorities == (2, 2, 1, 1)  # high then low
+    # the model file the mission names is the model derived from its geometry
+    assert m.model.model_file is not None
+    assert load_model(m.model.model_file).hash == load_mission_model(out).hash
+
+
+def test_goals_are_spread_over_the_grid() -> None:
+    cents = grid_centroids(5, 5, 100.0)
+    goals = spread_goals(cents, 1, 4)
+    # farthest-point sampling from the south-west base: the other three corners and the centre
+    assert set(goals) == {5, 21, 25, 13}
+    pts = [cents[r - 1] for r in goals]
+    gaps = [math.dist(a, b) for i, a in enumerate(pts) for b in pts[i + 1:]]
+    assert min(gaps) >= 2 * 100.0 * math.sqrt(2) - 1e-9  # no two goals closer than two cell diagonals
+    d = [math.dist(cents[0], p) for p in pts]
+    assert d == sorted(d)  # numbered nearest the base first
+
+
+def test_search_costs_come_from_the_geometry(tmp_path: Path) -> None:
+    out = tmp_path / "g.toml"
+    write_mission(GridSpec(2, 2, 1, 5, 100.0), out)
+    model = load_mission_model(out)
+    # a 1 x 5 strip: base in cell 1, goals in cells 5 (farthest) then 3 (the middle), nearest first
+    assert model.uav.goal_region == (3, 5)
+    assert model.uav.search_cost[0] == (1.0, 1.0, 0.0, 1.0, 1.0)  # every cell within half the span of 3
+    assert model.uav.search_cost[1] == (2.0, 2.0, 1.0, 1.0, 0.0)
+    assert model.uav.base_cost == (0.0, 1.0, 1.0, 2.0, 2.0)
+    assert model.uav.eta == (50.0, 100.0) and model.central.zeta == (100.0, 100.0)
+
+
+def test_paper_weights_and_priorities_for_three_goals() -> None:
+    assert goal_weights(3) == (50.0, 70.0, 100.0)  # Table 2
+    assert default_priorities(3) == (2, 2, 1)  # Table 3
+    assert goal_weights(5) == (50.0, 60.0, 70.0, 85.0, 100.0)
+
+
+def test_layout_of_the_paper_mission() -> None:
+    lay = mission_layout(default_mission())
+    assert (lay.q, lay.k, lay.z, lay.base_region, lay.goal_regions) == (8, 3, 2, 1, (2, 5, 6))
+    assert step_costs(lay.centroids, 2)[1] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--vehicles", "2", "--goals", "9", "--rows", "3", "--cols", "3"], "--goals 9"),
+        (["--vehicles", "0", "--goals", "2", "--rows", "3", "--cols", "3"], "--vehicles 0"),
+        (["--vehicles", "2", "--goals", "2", "--rows", "0", "--cols", "3"], "--rows 0"),
+        (["--vehicles", "2", "--goals", "2", "--rows", "2", "--cols", "3", "--origin", "x"], "--origin"),
+        (["--vehicles", "2", "--goals", "2", "--rows", "2", "--cols", "3", "--cell-m", "-5"], "--cell-m"),
+    ],
+)
+def test_bad_requests_are_one_line_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], needle: str
+) -> None:
+    out = tmp_path / "bad.toml"
+    assert main(["mission", "new", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and "\n" not in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_spec_check_names_the_option() -> None:
+    with pytest.raises(LayoutError, match="--cols 101"):
+        GridSpec(2, 2, 1, 101).check()
