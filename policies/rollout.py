@@ -1,0 +1,388 @@
+"""Multiagent rollout (Bertsekas 2020, "Multiagent rollout algorithms and reinforcement learning"): the
+online central decision for teams too large for an exact level 2.
+
+At a central state x the assignment is chosen one UAV at a time, i = 1..z: UAV i tries every choice
+u_i (no task, or a goal the UAVs before it did not take) with the earlier UAVs fixed at their chosen
+u_1..u_{i-1} and the later ones completed by the base policy; each candidate is scored by its Q-factor
+
+    Q(x, u) = J(x, u) + sum_{t=1}^{H-1} gamma^t J(x_t, mu_base(x_t))      (eq. 21 cost, eq. 18 discount)
+
+estimated on M sampled paths of the model (the same random numbers for every candidate: common random
+numbers), and the best one is kept. The base policy is the greedy rule of policies.baselines.Greedy
+(nearest highest-priority reachable goal, joint, maintenance by rule); the cost is eq. 21 charged with
+the level-1 preferences (the solved bids, eq. 18), exactly as policies.simulate charges every planner.
+
+Guarantee: the base policy's own choice is always a candidate and the greedy completion of a prefix is
+consistent (fixing UAV i at its greedy goal and completing the rest greedily gives the greedy joint
+assignment), so the chosen Q is <= the base policy's Q at every state; with exact Q-factors this is
+rollout's cost improvement, J_rollout <= J_base (Bertsekas, Prop. 2 of the paper above). With the
+sampled, truncated Q used here the inequality holds for the estimates (same samples for every
+candidate), not as a theorem on the true costs; tools/bench_scale.py measures it.
+
+Cost per decision: at most z (k + 1) Q-factors, each M paths of H epochs of an O(z k) simulation step:
+O(z^2 k^2 M H) arithmetic, linear in z in the number of Q-factors (against (k+1)^z joint assignments).
+All episodes of a batch and all candidates of a UAV are simulated together (numpy).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from policies.central import h_uav
+from policies.config import Model
+from policies.simulate import World, prefs_from_bids
+from policies.solver import FactoredSolver
+from policies.spaces import uav_space
+from policies.uav import build_uav, fault_classes, fault_matrix, priority_chain
+
+BASES = ("greedy",)
+
+
+def preference_table(model: Model, bids: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """Level-1 preference (0..k+2, the tie rule of Policies.preference, achieved goals read as none) of
+    every level-1 state, from its bids (n, k+3): the reference preferences eq. 21 is charged with."""
+    space = uav_space(model)
+    k = model.k
+    n = space.size
+    if bids.shape != (n, k + 3):
+        raise ValueError(f"bids: shape {bids.shape}, expected {(n, k + 3)}")
+    out = np.empty(n, dtype=np.int8)
+    for lo in range(0, n, chunk):
+        idx = np.arange(lo, min(n, lo + chunk))
+        d = space.digits(idx)
+        goals = d[:, 1 + k : 1 + 2 * k]
+        out[lo : lo + len(idx)] = prefs_from_bids(np.asarray(bids[lo : lo + len(idx)]), d[:, -1], goals, k)
+    return out
+
+
+@dataclass
+class Level1:
+    """A solved level 1 reduced to what the online planners need: the preference of every state."""
+
+    prefs: np.ndarray  # (n,) int8, 0..k+2 (goal1..goalk, serv, charge, none)
+    states: int
+    lumped_states: int
+    iterations: int
+    residual: float
+    seconds: float
+
+
+def solve_level1(model: Model, chunk: int = 1 << 20) -> Level1:
+    """Solve level 1 (eq. 10-11, factored and lumped) and derive every state's preference from the bids
+    (eq. 18) on the lumped MDP, without the dense (n, k+3) bid table (1.3 GB for k = 5, q = 25)."""
+    t0 = time.perf_counter()
+    um = build_uav(model)
+    solver = FactoredSolver(um.mdp)
+    res = solver.engine.solve()  # lumped iterates = the original's (policies.lumping)
+    eng = solver.engine
+    lsizes = tuple(int(x) for x in eng.mdp.sizes)
+    acts = range(len(um.decisions))
+    q = np.stack([np.broadcast_to(eng.q_action(a, res.values), lsizes).reshape(-1) for a in acts], axis=1)
+    space = uav_space(model)
+    k, n = model.k, space.size
+    blocks = solver.lumping.blocks if solver.lumping else tuple(np.arange(sz) for sz in space.sizes)
+    lstrides = np.ones(len(lsizes), dtype=np.int64)
+    for v in range(len(lsizes) - 2, -1, -1):
+        lstrides[v] = lstrides[v + 1] * lsizes[v + 1]
+    out = np.empty(n, dtype=np.int8)
+    for lo in range(0, n, chunk):
+        idx = np.arange(lo, min(n, lo + chunk))
+        d = space.digits(idx)
+        lidx = sum(np.asarray(blocks[v])[d[:, v]] * lstrides[v] for v in range(len(lsizes)))
+        out[lo : lo + len(idx)] = prefs_from_bids(q[lidx], d[:, -1], d[:, 1 + k : 1 + 2 * k], k)
+    return Level1(out, n, int(np.prod(lsizes)), res.iterations, res.residual, time.perf_counter() - t0)
+
+
+def _cumulative(p: np.ndarray) -> np.ndarray:
+    """Cumulative rows for inverse-CDF sampling, as policies.simulate (mass reaching 1 is infinite)."""
+    cum = np.cumsum(p, axis=1)
+    cum[cum >= 1.0 - 1e-12] = np.inf
+    return cum
+
+
+@dataclass
+class _State:
+    """A batch of situations as arrays (rows, ...): the fields of policies.simulate.World."""
+
+    goals: np.ndarray  # (N, k)
+    fault: np.ndarray  # (N, z)
+    ranges: np.ndarray  # (N, z, k)
+    location: np.ndarray  # (N, z)
+    commitment: np.ndarray  # (N, z)
+    available: np.ndarray  # (N, z) bool
+    away: np.ndarray  # (N, z)
+
+    @classmethod
+    def of(cls, w: World) -> _State:
+        return cls(
+            np.asarray(w.goals, dtype=np.int64),
+            np.asarray(w.fault, dtype=np.int64),
+            np.asarray(w.ranges, dtype=np.int64),
+            np.asarray(w.location, dtype=np.int64),
+            np.asarray(w.commitment, dtype=np.int64),
+            np.asarray(w.available, dtype=bool),
+            np.asarray(w.away_pref, dtype=np.int64),
+        )
+
+    def repeat(self, r: int) -> _State:
+        """Every row repeated r times (row i becomes rows i*r .. i*r + r - 1)."""
+        return _State(*(np.repeat(getattr(self, f), r, axis=0) for f in _FIELDS))
+
+
+_FIELDS = ("goals", "fault", "ranges", "location", "commitment", "available", "away")
+
+
+class FastModel:
+    """The model-level dynamics and eq. 21 cost of policies.simulate.Dynamics, vectorised over UAVs, with
+    the greedy base policy and the level-1 reference preferences (a table over level-1 states)."""
+
+    def __init__(self, model: Model, pref_table: np.ndarray) -> None:
+        k, z = model.k, model.z
+        self.model, self.k, self.z = model, k, z
+        space = uav_space(model)
+        if pref_table.shape != (space.size,):
+            raise ValueError(f"preference table: shape {pref_table.shape}, expected ({space.size},)")
+        self.pref_table = np.asarray(pref_table, dtype=np.int64)
+        st = space.strides
+        self.s_f, self.s_r, self.s_g = int(st[0]), st[1 : 1 + k].copy(), st[1 + k : 1 + 2 * k].copy()
+        self.s_l, self.s_c = int(st[1 + 2 * k]), int(st[2 + 2 * k])
+        self.fault_cum = _cumulative(fault_matrix(model))
+        self.chain_cum = _cumulative(priority_chain(model))
+        self.fclass = fault_classes()
+        self.achieve = np.array(model.goals.achieve)[self.fclass]
+        self.goal_region = np.array(model.uav.goal_region, dtype=np.int64)
+        h = np.zeros((k + 1, 2, 3, k + 3))
+        for mu in range(k + 1):
+            for d in range(2):
+                for phi in range(3):
+                    for p in range(k + 3):
+                        h[mu, d, phi, p] = h_uav(model, d, phi, p, mu)  # eq. 21, H = h1 + h2 + h3
+        self.h = h
+        self.goal_cost = np.array([[model.central.zeta[j] * g * math.exp(g) for g in range(3)] for j in range(k)])
+        dist = np.array(model.uav.search_cost, dtype=np.float64)  # (k, q): hbar(d_j, l)
+        _, inv = np.unique(dist, return_inverse=True)
+        rank = inv.reshape(dist.shape).astype(np.int64)
+        self.nr = int(rank.max()) + 1
+        self.rank_by_loc = np.ascontiguousarray(rank.T)  # (q, k)
+        self.i_tie = (z - 1 - np.arange(z))[None, :, None]
+        self.j_tie = (k - 1 - np.arange(k))[None, None, :]
+        self.n_uniforms = 3 * z + 2 * k
+        cc = self.chain_cum
+        self.chain_c0, self.chain_c1 = np.ascontiguousarray(cc[:, 0]), np.ascontiguousarray(cc[:, 1])
+        self.return_prob = float(model.central.return_prob)
+        self._uavs = np.arange(z)[None, :]
+        self._row_cache: dict[int, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ policies
+
+    def ref_prefs(self, s: _State) -> np.ndarray:
+        """Level-1 preferences (N, z) of every UAV (the solved bids' best decision, eq. 18)."""
+        idx = (
+            (s.fault - 1) * self.s_f
+            + s.ranges @ self.s_r
+            + (s.goals @ self.s_g)[:, None]
+            + (s.location - 1) * self.s_l
+            + s.commitment * self.s_c
+        )
+        return self.pref_table[idx]
+
+    def greedy_keys(self, s: _State) -> np.ndarray:
+        """policies.baselines.Greedy's pair key (N, z, k): priority, then nearer, then lower UAV, goal."""
+        rank = self.rank_by_loc[s.location - 1]  # (N, z, k)
+        return ((s.goals[:, None, :] * self.nr + (self.nr - 1 - rank)) * self.z + self.i_tie) * self.k + self.j_tie
+
+    def greedy_prefs(self, s: _State, keys: np.ndarray) -> np.ndarray:
+        """Greedy's preferences (N, z): serv if faulty, charge if goals are open but none in reach, else the
+        best reachable goal, else none."""
+        k = self.k
+        open_ = (s.goals > 0)[:, None, :]
+        reach = open_ & (s.ranges > 0)
+        best = np.argmax(np.where(reach, keys, -1), axis=2)
+        any_reach = reach.any(axis=2)
+        pref = np.where(any_reach, best, k + 2)
+        pref = np.where(open_.any(axis=2) & ~any_reach, k + 1, pref)
+        return np.where(s.fault > 1, k, pref)
+
+    def greedy_assign(self, s: _State, keys: np.ndarray, fixed: np.ndarray | None = None) -> np.ndarray:
+        """Greedy's joint assignment (N, z); `fixed` (N, z) >= 0 pins a UAV's choice (0 = none) and the
+        rest are completed greedily around it (fixed goals are taken)."""
+        n, z, k = s.goals.shape[0], self.z, self.k
+        ok = (s.available & (s.fault == 1))[:, :, None] & (s.goals > 0)[:, None, :] & (s.ranges > 0)
+        cand = np.where(ok, keys, -1)
+        mu = np.zeros((n, z), dtype=np.int64)
+        if fixed is not None:
+            pinned = fixed >= 0
+            mu = np.where(pinned, fixed, 0)
+            cand = np.where(pinned[:, :, None], -1, cand)
+            taken = np.zeros((n, k + 1), dtype=bool)
+            np.put_along_axis(taken, np.where(pinned, fixed, 0), True, axis=1)
+            cand = np.where(taken[:, None, 1:], -1, cand)
+        rows = np.arange(n)
+        flat = cand.reshape(n, z * k)
+        for _ in range(min(z, k)):
+            best = np.argmax(flat, axis=1)
+            good = flat[rows, best] >= 0
+            if not good.any():
+                break
+            r, b = rows[good], best[good]
+            i, j = b // k, b % k
+            mu[r, i] = j + 1
+            c3 = flat.reshape(n, z, k)
+            c3[r, i, :] = -1
+            c3[r, :, j] = -1
+        return mu
+
+    # ------------------------------------------------------------------ model
+
+    def cost(self, s: _State, mu: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """eq. 21: sum_j zeta_j g_j e^{g_j} + sum_i H_i(mu_i), charged with the reference preferences."""
+        jg = self.goal_cost[np.arange(self.k)[None, :], s.goals].sum(axis=1)
+        phi = self.fclass[s.fault - 1]
+        return jg + self.h[mu, s.available.astype(np.int64), phi, ref].sum(axis=1)
+
+    def _rows(self, n: int) -> np.ndarray:
+        """(n, 1) row indices, cached per batch size."""
+        r = self._row_cache.get(n)
+        if r is None:
+            r = self._row_cache[n] = np.arange(n)[:, None]
+        return r
+
+    def step(self, s: _State, prefs: np.ndarray, mu: np.ndarray, u: np.ndarray) -> _State:
+        """policies.simulate.Dynamics.step with all UAVs at once (same uniforms, same outcomes)."""
+        k, z = self.k, self.z
+        n = s.goals.shape[0]
+        rows = self._rows(n)
+        g, avail = s.goals, s.available
+        flying = avail & (mu > 0)
+        leaving = avail & (mu == 0) & ((prefs == k) | (prefs == k + 1))
+        j = np.maximum(mu - 1, 0)  # (N, z)
+        g_j = g[rows, j]
+        p = self.achieve[s.fault - 1] * s.ranges[rows, self._uavs, j] * ((g_j > 0) & flying)
+        ach_p = np.zeros((n, k + 1))
+        ach_p[rows, mu] = p  # distinct goals: no two flying UAVs write the same goal (mu = 0 writes 0)
+        achieved = u[:, 3 * z : 3 * z + k] < ach_p[:, 1:]
+        uc = u[:, 3 * z + k : 3 * z + 2 * k]
+        chained = (uc >= self.chain_c0[g]).astype(np.int64) + (uc >= self.chain_c1[g])  # inverse CDF, 3 values
+        new_g = np.where(achieved, 0, chained)
+        evolve = avail & ~leaving
+        nf = (u[:, 0 : 3 * z : 3, None] >= self.fault_cum[s.fault - 1]).sum(axis=2)
+        fault = np.where(evolve, nf + 1, s.fault)
+        location = np.where(flying, self.goal_region[j], np.where(leaving, self.model.base_region, s.location))
+        commitment = np.where(flying & (g_j > 0) & (new_g[rows, j] > 0), mu, 0)
+        back = ~avail & (u[:, 1 : 3 * z : 3] < self.return_prob)
+        fault = np.where(back & (s.away == k), 1, fault)
+        ranges = s.ranges
+        recharged = back & (s.away == k + 1)
+        if recharged.any():
+            ranges = np.where(recharged[:, :, None], 1, ranges)
+        # (range loss, u[:, 2::3], is a simulator stress option; the planner plans for the model)
+        away = np.where(leaving, prefs, np.where(back, k + 2, s.away))
+        return _State(new_g, fault, ranges, location, commitment, evolve | back, away)
+
+
+class RolloutPlanner:
+    """The multiagent rollout planner as a policies.simulate.BatchPolicy (see the module docstring).
+
+    Preferences are the base policy's (greedy's rule), so the planner differs from greedy only in the
+    assignment and the cost-improvement argument applies to greedy itself. `horizon` H and `samples` M
+    set the Q-factor estimate; `seed` the planner's own random numbers (independent of the world's)."""
+
+    method = "multiagent rollout (Bertsekas), base policy greedy"
+
+    def __init__(
+        self,
+        model: Model,
+        pref_table: np.ndarray,
+        horizon: int = 10,
+        samples: int = 8,
+        seed: int = 0,
+        name: str = "rollout",
+    ) -> None:
+        if horizon < 1 or samples < 1:
+            raise ValueError("rollout: horizon and samples must be >= 1")
+        self.model = model
+        self.name = name
+        self.fast = FastModel(model, pref_table)
+        self.horizon, self.samples = int(horizon), int(samples)
+        self.rng = np.random.default_rng(seed)
+        self.gamma = model.gamma
+
+    def uav_preferences(
+        self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The base policy's per-UAV preferences (greedy's rule) and a score per decision."""
+        s = _State(
+            np.asarray(goals, dtype=np.int64),
+            np.asarray(fault, dtype=np.int64)[:, None],
+            np.asarray(ranges, dtype=np.int64)[:, None, :],
+            np.asarray(location, dtype=np.int64)[:, None],
+            np.asarray(commitment, dtype=np.int64)[:, None],
+            np.ones((len(fault), 1), dtype=bool),
+            np.zeros((len(fault), 1), dtype=np.int64),
+        )
+        f, k = self.fast, self.model.k
+        rank = f.rank_by_loc[s.location[:, 0] - 1]  # (N, k)
+        keys = (s.goals * f.nr + (f.nr - 1 - rank)) * k + (k - 1 - np.arange(k))[None, :]
+        pref = f.greedy_prefs(s, keys[:, None, :])[:, 0]
+        values = np.zeros((len(pref), self.model.k + 3))
+        values[:, : self.model.k] = keys
+        values[np.arange(len(pref)), pref] = keys.max(axis=1, initial=0) + 1.0
+        return values, pref
+
+    def _q(self, s0: _State, prefs0: np.ndarray, fixed: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Sampled Q-factors (rows,) of the first-epoch assignments pinned by `fixed` (rest greedy), then
+        the base policy for H - 1 epochs; u (rows, H, m) are the rows' uniforms."""
+        f = self.fast
+        s = s0
+        mu = f.greedy_assign(s, f.greedy_keys(s), fixed)
+        total = f.cost(s, mu, f.ref_prefs(s))
+        s = f.step(s, prefs0, mu, u[:, 0])
+        disc = 1.0
+        for t in range(1, self.horizon):
+            disc *= self.gamma
+            keys = f.greedy_keys(s)
+            prefs = np.where(s.available, f.greedy_prefs(s, keys), s.away)
+            mu = f.greedy_assign(s, keys)
+            total = total + disc * f.cost(s, mu, f.ref_prefs(s))
+            if t + 1 < self.horizon:
+                s = f.step(s, prefs, mu, u[:, t])
+        return total
+
+    def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Multiagent rollout assignment (N, z) for every situation of the batch (module docstring)."""
+        f, k, z = self.fast, self.model.k, self.model.z
+        s = _State.of(world)
+        n = s.goals.shape[0]
+        prefs = np.asarray(prefs, dtype=np.int64)
+        base = f.greedy_assign(s, f.greedy_keys(s))
+        m, h = self.samples, self.horizon
+        u = self.rng.random((n, m, h, f.n_uniforms))
+        c = k + 1  # candidates per UAV: no task, goal 1..k (those taken by earlier UAVs are skipped)
+        rep = s.repeat(c * m)
+        prefs_rep = np.repeat(prefs, c * m, axis=0)
+        u_rep = np.broadcast_to(u[:, None], (n, c, m, h, f.n_uniforms)).reshape(n * c * m, h, f.n_uniforms)
+        chosen = np.full((n, z), -1, dtype=np.int64)
+        cand_vals = np.arange(c)
+        for i in range(z):
+            if not s.available[:, i].any() and not base[:, i].any():
+                chosen[:, i] = 0  # no one can fly: the base's choice (no task) is the only sensible one
+                continue
+            # the greedy completion of the prefix gives UAV i's base choice (consistent completion)
+            base_i = f.greedy_assign(s, f.greedy_keys(s), chosen)[:, i]
+            fixed = np.repeat(chosen[:, None, :], c, axis=1)  # (n, c, z)
+            fixed[:, :, i] = cand_vals[None, :]
+            taken = (chosen[:, None, :] == cand_vals[None, :, None]) & (cand_vals[None, :, None] > 0)
+            invalid = taken.any(axis=2)  # a goal an earlier UAV took
+            q = self._q(rep, prefs_rep, np.repeat(fixed, m, axis=1).reshape(n * c * m, z), u_rep)
+            q = q.reshape(n, c, m).mean(axis=2)
+            q = np.where(invalid, np.inf, q)
+            best = np.argmin(q, axis=1)
+            # keep the base choice unless a candidate is strictly better (the improvement argument)
+            qb = q[np.arange(n), base_i]
+            better = q[np.arange(n), best] < qb - 1e-9 * (1.0 + np.abs(qb))
+            chosen[:, i] = np.where(better, best, base_i)
+        return chosen
