@@ -128,6 +128,10 @@ class _State:
             np.asarray(w.away_pref, dtype=np.int64),
         )
 
+    def take(self, rows: np.ndarray) -> _State:
+        """The given rows."""
+        return _State(*(getattr(self, f)[rows] for f in _FIELDS))
+
     def repeat(self, r: int) -> _State:
         """Every row repeated r times (row i becomes rows i*r .. i*r + r - 1)."""
         return _State(*(np.repeat(getattr(self, f), r, axis=0) for f in _FIELDS))
@@ -171,6 +175,10 @@ class FastModel:
         self.i_tie = (z - 1 - np.arange(z))[None, :, None]
         self.j_tie = (k - 1 - np.arange(k))[None, None, :]
         self.n_uniforms = 3 * z + 2 * k
+        # the key ((g nr + nr - 1 - rank) z + z - 1 - i) k + k - 1 - j split as g * key_g + key_loc[i, l, j]
+        self.key_g = self.nr * z * k
+        i_tie = (z - 1 - np.arange(z))[:, None, None]
+        self.key_loc = ((self.nr - 1 - self.rank_by_loc)[None, :, :] * z + i_tie) * k + self.j_tie  # (z, q, k)
         cc = self.chain_cum
         self.chain_c0, self.chain_c1 = np.ascontiguousarray(cc[:, 0]), np.ascontiguousarray(cc[:, 1])
         self.return_prob = float(model.central.return_prob)
@@ -192,8 +200,7 @@ class FastModel:
 
     def greedy_keys(self, s: _State) -> np.ndarray:
         """policies.baselines.Greedy's pair key (N, z, k): priority, then nearer, then lower UAV, goal."""
-        rank = self.rank_by_loc[s.location - 1]  # (N, z, k)
-        return ((s.goals[:, None, :] * self.nr + (self.nr - 1 - rank)) * self.z + self.i_tie) * self.k + self.j_tie
+        return (s.goals * self.key_g)[:, None, :] + self.key_loc[self._uavs, s.location - 1]
 
     def greedy_prefs(self, s: _State, keys: np.ndarray) -> np.ndarray:
         """Greedy's preferences (N, z): serv if faulty, charge if goals are open but none in reach, else the
@@ -289,7 +296,9 @@ class RolloutPlanner:
 
     Preferences are the base policy's (greedy's rule), so the planner differs from greedy only in the
     assignment and the cost-improvement argument applies to greedy itself. `horizon` H and `samples` M
-    set the Q-factor estimate; `seed` the planner's own random numbers (independent of the world's)."""
+    set the Q-factor estimate; `seed` the planner's own random numbers (independent of the world's).
+    `confidence` c: a UAV leaves its base choice only for a candidate whose paired mean Q difference
+    plus c standard errors is below 0 (c = 0: the plain sampled argmin)."""
 
     method = "multiagent rollout (Bertsekas), base policy greedy"
 
@@ -301,6 +310,7 @@ class RolloutPlanner:
         samples: int = 8,
         seed: int = 0,
         name: str = "rollout",
+        confidence: float = 1.0,
     ) -> None:
         if horizon < 1 or samples < 1:
             raise ValueError("rollout: horizon and samples must be >= 1")
@@ -309,6 +319,7 @@ class RolloutPlanner:
         self.fast = FastModel(model, pref_table)
         self.horizon, self.samples = int(horizon), int(samples)
         self.rng = np.random.default_rng(seed)
+        self.confidence = float(confidence)
         self.gamma = model.gamma
 
     def uav_preferences(
@@ -358,31 +369,47 @@ class RolloutPlanner:
         s = _State.of(world)
         n = s.goals.shape[0]
         prefs = np.asarray(prefs, dtype=np.int64)
-        base = f.greedy_assign(s, f.greedy_keys(s))
         m, h = self.samples, self.horizon
         u = self.rng.random((n, m, h, f.n_uniforms))
-        c = k + 1  # candidates per UAV: no task, goal 1..k (those taken by earlier UAVs are skipped)
-        rep = s.repeat(c * m)
-        prefs_rep = np.repeat(prefs, c * m, axis=0)
-        u_rep = np.broadcast_to(u[:, None], (n, c, m, h, f.n_uniforms)).reshape(n * c * m, h, f.n_uniforms)
         chosen = np.full((n, z), -1, dtype=np.int64)
-        cand_vals = np.arange(c)
+        goal_open = np.concatenate([np.ones((n, 1), dtype=bool), s.goals > 0], axis=1)  # (n, k+1), 0 = no task
+        all_rows = np.arange(n)
+        keys0 = f.greedy_keys(s)
         for i in range(z):
-            if not s.available[:, i].any() and not base[:, i].any():
-                chosen[:, i] = 0  # no one can fly: the base's choice (no task) is the only sensible one
-                continue
             # the greedy completion of the prefix gives UAV i's base choice (consistent completion)
-            base_i = f.greedy_assign(s, f.greedy_keys(s), chosen)[:, i]
-            fixed = np.repeat(chosen[:, None, :], c, axis=1)  # (n, c, z)
-            fixed[:, :, i] = cand_vals[None, :]
-            taken = (chosen[:, None, :] == cand_vals[None, :, None]) & (cand_vals[None, :, None] > 0)
-            invalid = taken.any(axis=2)  # a goal an earlier UAV took
-            q = self._q(rep, prefs_rep, np.repeat(fixed, m, axis=1).reshape(n * c * m, z), u_rep)
-            q = q.reshape(n, c, m).mean(axis=2)
-            q = np.where(invalid, np.inf, q)
-            best = np.argmin(q, axis=1)
-            # keep the base choice unless a candidate is strictly better (the improvement argument)
-            qb = q[np.arange(n), base_i]
-            better = q[np.arange(n), best] < qb - 1e-9 * (1.0 + np.abs(qb))
-            chosen[:, i] = np.where(better, best, base_i)
+            base_i = f.greedy_assign(s, keys0, chosen)[:, i]
+            taken = np.zeros((n, k + 1), dtype=bool)
+            np.put_along_axis(taken, np.maximum(chosen, 0), True, axis=1)
+            taken[:, 0] = False
+            # candidates: the base choice, no task, and the open goals no earlier UAV took (an unavailable
+            # UAV's only candidate is the base's no task: a task would only add h3, eq. 21)
+            valid = goal_open & ~taken & s.available[:, i : i + 1]
+            valid[all_rows, base_i] = True
+            valid[:, 0] = True
+            chosen[:, i] = base_i
+            active = np.flatnonzero(valid.sum(axis=1) > 1)
+            if len(active) == 0:
+                continue
+            cols = np.flatnonzero(valid[active].any(axis=0))
+            na, c = len(active), len(cols)
+            sub = s.take(active).repeat(c * m)
+            fixed = np.repeat(chosen[active][:, None, :], c, axis=1)  # (na, c, z)
+            fixed[:, :, i] = cols[None, :]
+            fixed = np.repeat(fixed, m, axis=1).reshape(na * c * m, z)
+            ua = np.broadcast_to(u[active][:, None], (na, c, m, h, f.n_uniforms)).reshape(na * c * m, h, -1)
+            q = self._q(sub, np.repeat(prefs[active], c * m, axis=0), fixed, ua).reshape(na, c, m)
+            ra = np.arange(na)
+            qb = q[ra, np.searchsorted(cols, base_i[active])]  # (na, m): the base choice, same samples
+            d = q - qb[:, None, :]  # paired differences (common random numbers)
+            mean = d.mean(axis=2)
+            if m > 1 and self.confidence > 0:
+                se = d.std(axis=2, ddof=1) / math.sqrt(m)
+                score = mean + self.confidence * se  # deviate only where the gain is clear of the noise
+            else:
+                score = mean
+            score = np.where(valid[active][:, cols], score, np.inf)
+            best = np.argmin(score, axis=1)
+            # keep the base choice unless a candidate is better (the cost-improvement argument)
+            better = score[ra, best] < -1e-9 * (1.0 + np.abs(qb.mean(axis=1)))
+            chosen[active, i] = np.where(better, cols[best], base_i[active])
         return chosen
