@@ -129,7 +129,9 @@ class ExactCentral:
         self.policy = policy  # broadcast form: (3,)*k, a (1), u_i = (d, phi, p) per UAV
         self.actions = np.asarray(actions, dtype=np.int64)
 
-    def uav_preferences(self, fault, ranges, goals, location, commitment):
+    def uav_preferences(
+        self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Level-1 preferences of N UAV states (values unused by assign)."""
         s = _State(np.asarray(goals), np.asarray(fault)[:, None], np.asarray(ranges)[:, None, :],
                    np.asarray(location)[:, None], np.asarray(commitment)[:, None],
@@ -142,8 +144,7 @@ class ExactCentral:
         k, z = self.model.k, self.model.z
         phi = self.fast.fclass[world.fault - 1]
         u = (world.available.astype(np.int64) * 3 + phi) * (k + 3) + prefs
-        idx = tuple(world.goals[:, j] for j in range(k)) + (np.zeros(world.n, np.int64),)
-        idx += tuple(u[:, i] for i in range(z))
+        idx = (*(world.goals[:, j] for j in range(k)), np.zeros(world.n, np.int64), *(u[:, i] for i in range(z)))
         return self.actions[self.policy[idx]]
 
 
