@@ -44,7 +44,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from policies.artifacts import Policies, uav_tie_order
-from policies.central import h_uav
 from policies.config import Model
 from policies.solver import TIE_RTOL
 from policies.spaces import central_space, preference_names, uav_space
@@ -148,7 +147,9 @@ def case_world(model: Model, case: int, n: int = 1) -> World:
 
 
 class BatchPolicy(Protocol):
-    """A decision rule for the simulator: per-UAV preferences, then the joint assignment."""
+    """The planner interface: every decision rule implements it (the solved MDP, greedy, Hungarian, and the
+    rollout planner that `policies.rollout.RolloutPlanner(pol: Policies)` must provide for issue 14):
+    per-UAV values and preferences, then the joint assignment of a batch of worlds."""
 
     name: str
 
@@ -161,6 +162,9 @@ class BatchPolicy(Protocol):
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
         """Assignment (N, z) for the world's central states, given every UAV's preference and values."""
         ...
+
+
+Planner = BatchPolicy  # the name `gcs-assign simulate --planner` uses for the same interface
 
 
 def prefs_from_bids(bids: np.ndarray, commitment: np.ndarray, goals: np.ndarray | None, k: int) -> np.ndarray:
@@ -226,7 +230,8 @@ class MdpPolicy:
         return bids, prefs_from_bids(bids, commitment, goals, self.model.k)
 
     def central_index(self, world: World, prefs: np.ndarray) -> np.ndarray:
-        """Central state indices (eq. 19 encoding) of the world with these central preferences."""
+        """Central state indices (eq. 19 encoding): G, the previous assignment, per UAV availability and
+        fault index; a UAV whose own preference is charge enters as away charging (`central_available`)."""
         k, z = self.model.k, self.model.z
         vals: dict[str, np.ndarray] = {}
         for j in range(k):
@@ -234,15 +239,21 @@ class MdpPolicy:
         for i in range(z):
             vals[f"a{i + 1}"] = world.assignment[:, i]
         fault = np.ones_like(world.fault) if self.blind_faults else world.fault
+        avail = central_available(world, prefs, k)
         for i in range(z):
-            vals[f"d{i + 1}"] = world.available[:, i].astype(np.int64)
-            vals[f"phi{i + 1}"] = self._fclass[fault[:, i] - 1]
-            vals[f"p{i + 1}"] = prefs[:, i]
+            vals[f"d{i + 1}"] = avail[:, i].astype(np.int64)
+            vals[f"f{i + 1}"] = fault[:, i]
         return np.asarray(self._cspace.encode(vals), dtype=np.int64).reshape(-1)
 
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
         """The central policy's assignment (eq. 12) for each central state."""
         return self._actions[self._policy[self.central_index(world, prefs)]]
+
+
+def central_available(world: World, prefs: np.ndarray, k: int) -> np.ndarray:
+    """Availability as the central state has it: available and not preferring charge (the central model
+    derives the bids at full range, so a UAV low on battery is read as away charging, docs/model.md)."""
+    return world.available & (np.asarray(prefs) != k + 1)
 
 
 def central_prefs(policy: BatchPolicy, world: World) -> tuple[np.ndarray, np.ndarray]:
@@ -268,6 +279,23 @@ def decide_batch(policy: BatchPolicy, world: World) -> tuple[np.ndarray, np.ndar
 # ------------------------------------------------------------------------------------------- dynamics
 
 
+_H_CACHE: dict[tuple[str, int], np.ndarray] = {}  # one entry: the last model's table
+
+
+def central_h_table(model: Model, bids: np.ndarray) -> np.ndarray:
+    """H_i of eq. 21 as a table [mu, G (flat), own assignment a, (d, f) digit] from the central model."""
+    b = np.asarray(bids)
+    key = (model.hash, hash((b.shape, float(b[:: max(1, len(b) // 4096)].sum()))))
+    if key not in _H_CACHE:
+        from policies.central import build_central
+
+        cm = build_central(model, bids)
+        k = model.k
+        _H_CACHE.clear()
+        _H_CACHE[key] = np.stack([t.reshape(3**k, k + 1, -1) for t in cm.h_cost])
+    return _H_CACHE[key]
+
+
 def _cumulative(p: np.ndarray) -> np.ndarray:
     """Row-wise cumulative probabilities for inverse-CDF sampling (`index = sum(u >= cum)`): entries that
     reach the row total are infinite, so rounding can never select a value of probability 0."""
@@ -286,23 +314,21 @@ class Dynamics:
     achieve: np.ndarray  # (18,) Pr(achieved | pursued open goal in range) by fault digit
     fclass: np.ndarray  # (18,) fault class by fault digit
     goal_region: np.ndarray  # (k,) regions 1..q
-    h_table: np.ndarray  # (k+1, 2, 3, k+3): H_i of eq. 21 by own assignment, d, phi, p
+    h_table: np.ndarray  # (k+1, 3^k, k+1, 36): H_i of eq. 21 by own next assignment, G, own assignment, (d, f)
     goal_cost: np.ndarray  # (k, 3): zeta_j g e^g
     range_loss: float = 0.0
 
     @classmethod
-    def of(cls, model: Model, range_loss: float = 0.0) -> Dynamics:
-        """Tables of a model (range_loss: the optional simulator-only battery drain, see module doc)."""
+    def of(cls, model: Model, range_loss: float = 0.0, bids: np.ndarray | None = None) -> Dynamics:
+        """Tables of a model (range_loss: the optional simulator-only battery drain, see module doc); the
+        eq. 21 H terms come from the central model, built from the level-1 `bids` (required)."""
+        if bids is None:
+            raise ValueError("Dynamics.of needs the level-1 bids (the central cost derives the preferences)")
         k = model.k
         fc = _cumulative(fault_matrix(model))
         cc = _cumulative(priority_chain(model))
         fcls = fault_classes()
-        h = np.zeros((k + 1, 2, 3, k + 3))
-        for mu in range(k + 1):
-            for d in range(2):
-                for phi in range(3):
-                    for p in range(k + 3):
-                        h[mu, d, phi, p] = h_uav(model, d, phi, p, mu)
+        h = central_h_table(model, bids)
         gc = np.array([[model.central.zeta[j] * g * math.exp(g) for g in range(3)] for j in range(k)])
         return cls(
             model=model,
@@ -322,11 +348,14 @@ class Dynamics:
         return 3 * self.model.z + 2 * self.model.k
 
     def cost(self, world: World, prefs: np.ndarray, mu: np.ndarray) -> np.ndarray:
-        """eq. 21 J(s, mu) = sum_j zeta_j g_j e^{g_j} + sum_i (h1 + h2 + h3)(UAV i, mu_i) for each episode."""
+        """eq. 21 J(s, mu) = sum_j zeta_j g_j e^{g_j} + sum_i H_i(mu_i) for each episode, on the central
+        state of the world (`prefs`: the reference preferences, which say who is away charging)."""
         k = self.model.k
         j_goal = self.goal_cost[np.arange(k)[None, :], world.goals].sum(axis=1)
-        phi = self.fclass[world.fault - 1]
-        h = self.h_table[mu, world.available.astype(np.int64), phi, prefs].sum(axis=1)
+        gidx = world.goals @ (3 ** np.arange(k - 1, -1, -1))
+        d = central_available(world, prefs, k).astype(np.int64)
+        u = d * 18 + world.fault - 1
+        h = self.h_table[mu, gidx[:, None], world.assignment, u].sum(axis=1)
         return j_goal + h
 
     def step(self, world: World, prefs: np.ndarray, mu: np.ndarray, u: np.ndarray) -> World:
@@ -439,7 +468,7 @@ def run_batch(
     decides. `mode`: the most likely run (every event takes its outcome of probability >= 0.5).
     """
     model = ref.model
-    dyn = dynamics or Dynamics.of(model, range_loss)
+    dyn = dynamics or Dynamics.of(model, range_loss, ref.bids)
     seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
     n = len(seeds)
     w = world0.copy() if world0.n == n else world0.take(np.zeros(n, dtype=np.int64))
@@ -541,3 +570,213 @@ def paper_sequence(tr: Trace, row: int = 0) -> list[list[int]]:
 def with_model(world: World, **changes: np.ndarray) -> World:
     """A copy of a world with some fields replaced (for hand-built states in tests and tools)."""
     return replace(world.copy(), **changes)
+
+
+# ------------------------------------------------------------------------------------------- section 4.2
+
+# The readings of section 4.2 (docs/paper-reproduction.md): Table 3's "None" preferences at t = 0, UAV 1
+# away charging at the start of case 3, goal 2's first try failing ("ensures that goal 2 is achieved with
+# more certainty"); every other event takes its most likely outcome.
+PAPER_FAIL_FIRST = (2,)
+
+
+def q_values(pol: Policies, cm: Any, state: int, none_preferences: bool = False) -> np.ndarray:
+    """Q(s, mu) of every central action at one state from the saved values (eq. 10 one step), in the
+    solver's sign (values are -cost-to-go, larger is better); with `none_preferences` the h2 term is the
+    same for every action (Table 3's "None": no bids yet)."""
+    mdp = cm.mdp
+    v = np.asarray(pol.central_value, dtype=np.float64)
+    q = np.empty(len(mdp.actions))
+    k, z = pol.model.k, pol.model.z
+    dig = cm.space.digits(np.array([state]))[0]
+    g = tuple(int(x) for x in dig[:k])
+    for a in range(len(mdp.actions)):
+        _, nxt, p = mdp.distribution(a, np.array([state]))
+        j = float(mdp.full_cost(a)[state])
+        if none_preferences:
+            for i in range(z):
+                a_i = int(dig[k + i])
+                u_i = int(dig[k + z + 2 * i]) * cm.n_fault_values + int(dig[k + z + 2 * i + 1])
+                rank = int(cm.rank[(*g, a_i, u_i, cm.actions[a][i])])
+                j -= pol.model.central.h2[rank]
+        q[a] = -j + pol.model.gamma * float(p @ v[nxt])
+    return q
+
+
+def paper_case(
+    pol: Policies,
+    case: int,
+    *,
+    none_initial: bool = True,
+    away_start: bool = True,
+    fail_first: Sequence[int] = PAPER_FAIL_FIRST,
+    max_epochs: int = 12,
+) -> dict[str, Any]:
+    """One section 4.2 trajectory under the stated readings: {"case", "sequence", "outcomes"}; `sequence`
+    lists the distinct successive assignments until all goals are done, the final [0, 0] included."""
+    from policies.central import build_central
+
+    model = pol.model
+    k, z = model.k, model.z
+    cm = build_central(model, pol.bids)
+    w = case_world(model, case)
+    if case == 3 and away_start:  # "UAV 1 is initially unavailable due to low battery"
+        w.available[0, 0] = False
+        w.away_pref[0, 0] = k + 1
+    policy = MdpPolicy(pol)
+    dyn = Dynamics.of(model, 0.0, pol.bids)
+    tried: set[int] = set()
+    seq: list[list[int]] = []
+    outcomes: list[dict[str, Any]] = []
+    for t in range(max_epochs):
+        prefs, mu = decide_batch(policy, w)
+        if t == 0 and none_initial:
+            s = int(policy.central_index(w, prefs)[0])
+            q = q_values(pol, cm, s, none_preferences=True)
+            best = q.max()
+            a = int(np.flatnonzero(q >= best - TIE_RTOL * (1 + abs(best)))[0])
+            mu = np.array([pol.actions[a]], dtype=np.int64)
+        mu_l = [int(x) for x in mu[0]]
+        done_before = not w.goals[0].any()
+        if not seq or seq[-1] != mu_l:
+            seq.append(mu_l)
+        if done_before:
+            break
+        u = np.full((1, dyn.n_uniforms), MODE_U)
+        failed = []
+        for i in range(z):
+            j = mu_l[i]
+            if j and w.goals[0, j - 1] > 0 and w.available[0, i]:
+                if j in fail_first and j not in tried:
+                    u[0, 3 * z + j - 1] = 1.0 - 1e-12  # this try fails
+                    failed.append(j)
+                tried.add(j)
+        nw = dyn.step(w, prefs, mu, u)
+        outcomes.append(
+            {
+                "epoch": t,
+                "goals": [int(x) for x in w.goals[0]],
+                "available": [bool(x) for x in w.available[0]],
+                "faults": [int(x) for x in w.fault[0]],
+                "assignment": mu_l,
+                "achieved": [j + 1 for j in range(k) if w.goals[0, j] > 0 and nw.goals[0, j] == 0],
+                "failed": failed,
+            }
+        )
+        w = nw
+    return {"case": case, "sequence": seq, "outcomes": outcomes}
+
+
+# ------------------------------------------------------------------------------------------- planners
+
+
+def random_world(model: Model, seeds: Sequence[int] | np.ndarray) -> World:
+    """Random initial situations, one per seed, from `default_rng([seed, 1])` (a stream apart from the
+    dynamics' `default_rng(seed)`, so every planner starts from the same states): goals 0..2 with at
+    least one open, each UAV healthy with 0.6 else a uniform fault 2..18, each range flag 1 with 0.75,
+    a uniform region, uncommitted, available with 0.9 (away for service if faulty, else charging)."""
+    k, z, q = model.k, model.z, model.q
+    rows = []
+    for s in np.asarray(seeds, dtype=np.int64).reshape(-1):
+        rng = np.random.default_rng([int(s), 1])
+        goals = rng.integers(0, 3, size=k)
+        if not goals.any():
+            goals[rng.integers(0, k)] = 2
+        fault = np.where(rng.random(z) < 0.6, 1, rng.integers(2, 19, size=z))
+        ranges = (rng.random((z, k)) < 0.75).astype(np.int64)
+        loc = rng.integers(1, q + 1, size=z)
+        avail = rng.random(z) < 0.9
+        away = np.where(fault > 1, k, k + 1)
+        rows.append(make_world(model, goals, fault, ranges, locations=loc, available=avail, away_pref=away))
+    return World(*(np.concatenate([getattr(w, f) for w in rows]) for f in _WORLD_FIELDS))
+
+
+class TimedPlanner:
+    """A planner wrapper that records the wall time of each decision (preferences + assignment)."""
+
+    def __init__(self, inner: BatchPolicy) -> None:
+        import time
+
+        self.inner = inner
+        self.name = inner.name
+        self._clock = time.perf_counter
+        self._t0: float | None = None
+        self.decision_s: list[float] = []
+
+    def uav_preferences(
+        self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The inner planner's values and preferences (starts the decision clock)."""
+        if self._t0 is None:
+            self._t0 = self._clock()
+        return self.inner.uav_preferences(fault, ranges, goals, location, commitment)
+
+    def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """The inner planner's assignment (stops the decision clock)."""
+        out = self.inner.assign(world, prefs, values)
+        if self._t0 is not None:
+            self.decision_s.append(self._clock() - self._t0)
+        self._t0 = None
+        return out
+
+
+def run_planner(
+    pol: Policies,
+    planner: BatchPolicy,
+    *,
+    seed: int,
+    epochs: int,
+    episodes: int,
+    case: int | None = 1,
+    range_loss: float = 0.0,
+) -> dict[str, Any]:
+    """`gcs-assign simulate --planner` (issue 14): M episodes (seeds seed..seed+M-1, the same random numbers
+    for every planner), one decision at a time so each is timed; eq. 21 discounted cost per episode with
+    its mean and t-quantile 95 % half-width; decision p50/p99 in ms; the first episode's epochs."""
+    from scipy import stats
+
+    seeds = np.arange(seed, seed + episodes)
+    timed = TimedPlanner(planner)
+    dyn = Dynamics.of(pol.model, range_loss, pol.bids)
+    costs, first = [], None
+    for e, s in enumerate(seeds):
+        w0 = case_world(pol.model, case) if case is not None else random_world(pol.model, [s])
+        tr = run_batch(pol, timed, w0, [s], epochs, range_loss=range_loss, dynamics=dyn)
+        costs.append(float(tr.discounted_cost()[0]))
+        if e == 0:
+            first = trace_epochs(pol.model, tr)
+    c = np.array(costs)
+    half = None
+    if len(c) > 1:
+        half = float(stats.t.ppf(0.975, len(c) - 1) * c.std(ddof=1) / math.sqrt(len(c)))
+    ms = np.array(timed.decision_s) * 1000.0
+    return {
+        "planner": planner.name,
+        "episodes": int(episodes),
+        "cost_mean": float(c.mean()),
+        "cost_ci95": half,
+        "decision_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99))},
+        "epochs": first,
+    }
+
+
+PAPER_CASE_FAILS: dict[int, tuple[int, ...]] = {1: PAPER_FAIL_FIRST, 2: PAPER_FAIL_FIRST, 3: ()}
+# goal 2's first try fails where the paper assigns goal 2 twice (cases 1 and 2); in case 3 goal 2 is first
+# tried in [3, 2] and the next assignment is [0, 0], so that try succeeds
+
+
+def reproduce_paper(pol: Policies, *, none_initial: bool = True, fail: bool = True) -> dict[str, Any]:
+    """`gcs-assign reproduce --json`: {"sizes": {"n", "N", "x"}, "cases": [{"case", "sequence", "outcomes"}]}
+    for the three Table 3 cases under the section 4.2 readings (paper_case)."""
+    m = pol.model
+    lv = pol.manifest.get("levels", {})
+    sizes = {
+        "n": int(lv.get("uav", {}).get("states", m.n_uav_states)),
+        "N": int(lv.get("central", {}).get("states", m.n_central_states)),
+        "x": int(len(pol.actions) - 1),
+    }
+    cases = []
+    for case in CASES:
+        fails = PAPER_CASE_FAILS[case] if fail else ()
+        cases.append(paper_case(pol, case, none_initial=none_initial, fail_first=fails))
+    return {"sizes": sizes, "cases": cases}
