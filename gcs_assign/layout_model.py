@@ -67,7 +67,7 @@ def _toml_list(values: list[float]) -> str:
 
 def model_text(model_data: dict, comment: str) -> str:
     """A model TOML file from the mapping policies.layout.layout_dict returns (every field written)."""
-    lines = [f"# {comment}", f'name = "{model_data["name"]}"']
+    lines = [f"# {comment}", f'name = "{model_data["name"]}"', f'profile = "{model_data["profile"]}"']
     for key in ("k", "q", "z"):
         lines.append(f"{key} = {int(model_data[key])}")
     lines += [f"gamma = {model_data['gamma']!r}", f"threshold = {model_data['threshold']!r}"]

@@ -28,12 +28,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from policies.central import h_uav
-from policies.config import Model
+from policies.artifacts import Policies
+from policies.central import implied_states, option_ranks, option_values
+from policies.config import N_FAULTS, Model
 from policies.simulate import World, prefs_from_bids
 from policies.solver import FactoredSolver
 from policies.spaces import uav_space
@@ -64,6 +66,7 @@ class Level1:
     """A solved level 1 reduced to what the online planners need: the preference of every state."""
 
     prefs: np.ndarray  # (n,) int8, 0..k+2 (goal1..goalk, serv, charge, none)
+    h_table: np.ndarray  # (k+1, 3^k, k+1, 36): eq. 21's H_i of the tied central model (central_h)
     states: int
     lumped_states: int
     iterations: int
@@ -88,13 +91,42 @@ def solve_level1(model: Model, chunk: int = 1 << 20) -> Level1:
     lstrides = np.ones(len(lsizes), dtype=np.int64)
     for v in range(len(lsizes) - 2, -1, -1):
         lstrides[v] = lstrides[v + 1] * lsizes[v + 1]
+
+    def bids_at(idx: np.ndarray) -> np.ndarray:
+        d = space.digits(idx)
+        return q[sum(np.asarray(blocks[v])[d[:, v]] * lstrides[v] for v in range(len(lsizes)))]
+
     out = np.empty(n, dtype=np.int8)
     for lo in range(0, n, chunk):
         idx = np.arange(lo, min(n, lo + chunk))
         d = space.digits(idx)
-        lidx = sum(np.asarray(blocks[v])[d[:, v]] * lstrides[v] for v in range(len(lsizes)))
-        out[lo : lo + len(idx)] = prefs_from_bids(q[lidx], d[:, -1], d[:, 1 + k : 1 + 2 * k], k)
-    return Level1(out, n, int(np.prod(lsizes)), res.iterations, res.residual, time.perf_counter() - t0)
+        out[lo : lo + len(idx)] = prefs_from_bids(bids_at(idx), d[:, -1], d[:, 1 + k : 1 + 2 * k], k)
+    h = central_h(model, bids_at)
+    return Level1(out, h, n, int(np.prod(lsizes)), res.iterations, res.residual, time.perf_counter() - t0)
+
+
+def central_h(model: Model, bids_at: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """eq. 21's H_i = h1 + h2 + h3 (+ our switching and achieved-goal costs) of one UAV, as the tied central
+    model defines it (policies.central.build_central's h_cost): table [mu, G (flat), own previous
+    assignment a, (d, f) digit d * 18 + f - 1], h2 from the level-1 bids at the implied level-1 state.
+    `bids_at(indices)` gives the bids (eq. 18) of level-1 states; no central model is built, so any z."""
+    k, c = model.k, model.central
+    grid, s, _, com = implied_states(model)  # (g..., a, d, f) with f fastest
+    g_all, a_all, d_all, f_all = grid[:, :k], grid[:, k], grid[:, k + 1], grid[:, k + 2]
+    b = np.asarray(bids_at(s), dtype=np.float64)
+    pref = prefs_from_bids(b, com, g_all, k)
+    rank = option_ranks(option_values(b, com, k), np.where(pref < k, pref + 1, 0))  # h2 levels (Table 2)
+    open_a = np.take_along_axis(g_all, np.maximum(a_all - 1, 0)[:, None], axis=1)[:, 0] > 0
+    fcls = fault_classes()[f_all - 1]
+    sw = (d_all == 1) & (fcls == 0) & (a_all > 0) & open_a
+    out = []
+    for mu in range(k + 1):
+        t = np.array(c.h2)[rank[:, mu]]
+        if mu:
+            t = t + np.array(c.h1)[fcls] + c.h3 * (1 - d_all) + c.achieved_cost * (g_all[:, mu - 1] == 0)
+        t = t + c.switch_cost * (sw & (a_all != mu))
+        out.append(t.reshape(3**k, k + 1, 2 * N_FAULTS))
+    return np.stack(out)
 
 
 def _cumulative(p: np.ndarray) -> np.ndarray:
@@ -115,9 +147,11 @@ class _State:
     commitment: np.ndarray  # (N, z)
     available: np.ndarray  # (N, z) bool
     away: np.ndarray  # (N, z)
+    assignment: np.ndarray  # (N, z) the previous assignment (eq. 19's A; the switching cost reads it)
 
     @classmethod
     def of(cls, w: World) -> _State:
+        """The arrays of a policies.simulate.World."""
         return cls(
             np.asarray(w.goals, dtype=np.int64),
             np.asarray(w.fault, dtype=np.int64),
@@ -126,7 +160,13 @@ class _State:
             np.asarray(w.commitment, dtype=np.int64),
             np.asarray(w.available, dtype=bool),
             np.asarray(w.away_pref, dtype=np.int64),
+            np.asarray(w.assignment, dtype=np.int64),
         )
+
+    def world(self) -> World:
+        """Back to a policies.simulate.World."""
+        return World(self.goals, self.assignment, self.fault, self.ranges, self.location, self.commitment,
+                     self.available, self.away)  # fmt: skip
 
     def take(self, rows: np.ndarray) -> _State:
         """The given rows."""
@@ -137,20 +177,24 @@ class _State:
         return _State(*(np.repeat(getattr(self, f), r, axis=0) for f in _FIELDS))
 
 
-_FIELDS = ("goals", "fault", "ranges", "location", "commitment", "available", "away")
+_FIELDS = ("goals", "fault", "ranges", "location", "commitment", "available", "away", "assignment")
 
 
 class FastModel:
     """The model-level dynamics and eq. 21 cost of policies.simulate.Dynamics, vectorised over UAVs, with
     the greedy base policy and the level-1 reference preferences (a table over level-1 states)."""
 
-    def __init__(self, model: Model, pref_table: np.ndarray) -> None:
+    def __init__(self, model: Model, pref_table: np.ndarray, h_table: np.ndarray) -> None:
         k, z = model.k, model.z
         self.model, self.k, self.z = model, k, z
         space = uav_space(model)
         if pref_table.shape != (space.size,):
             raise ValueError(f"preference table: shape {pref_table.shape}, expected ({space.size},)")
+        if h_table.shape != (k + 1, 3**k, k + 1, 2 * N_FAULTS):
+            raise ValueError(f"H table: shape {h_table.shape}, expected {(k + 1, 3**k, k + 1, 2 * N_FAULTS)}")
         self.pref_table = np.asarray(pref_table, dtype=np.int64)
+        self.h = np.asarray(h_table, dtype=np.float64)
+        self.g_strides = 3 ** np.arange(k - 1, -1, -1)
         st = space.strides
         self.s_f, self.s_r, self.s_g = int(st[0]), st[1 : 1 + k].copy(), st[1 + k : 1 + 2 * k].copy()
         self.s_l, self.s_c = int(st[1 + 2 * k]), int(st[2 + 2 * k])
@@ -159,13 +203,6 @@ class FastModel:
         self.fclass = fault_classes()
         self.achieve = np.array(model.goals.achieve)[self.fclass]
         self.goal_region = np.array(model.uav.goal_region, dtype=np.int64)
-        h = np.zeros((k + 1, 2, 3, k + 3))
-        for mu in range(k + 1):
-            for d in range(2):
-                for phi in range(3):
-                    for p in range(k + 3):
-                        h[mu, d, phi, p] = h_uav(model, d, phi, p, mu)  # eq. 21, H = h1 + h2 + h3
-        self.h = h
         self.goal_cost = np.array([[model.central.zeta[j] * g * math.exp(g) for g in range(3)] for j in range(k)])
         dist = np.array(model.uav.search_cost, dtype=np.float64)  # (k, q): hbar(d_j, l)
         _, inv = np.unique(dist, return_inverse=True)
@@ -246,10 +283,12 @@ class FastModel:
     # ------------------------------------------------------------------ model
 
     def cost(self, s: _State, mu: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """eq. 21: sum_j zeta_j g_j e^{g_j} + sum_i H_i(mu_i), charged with the reference preferences."""
+        """eq. 21: sum_j zeta_j g_j e^{g_j} + sum_i H_i(mu_i) on the central state (G, previous assignment,
+        per UAV (d, f)), a UAV whose reference preference is charge counting as away (policies.simulate)."""
         jg = self.goal_cost[np.arange(self.k)[None, :], s.goals].sum(axis=1)
-        phi = self.fclass[s.fault - 1]
-        return jg + self.h[mu, s.available.astype(np.int64), phi, ref].sum(axis=1)
+        gidx = (s.goals @ self.g_strides)[:, None]
+        u = (s.available & (ref != self.k + 1)) * N_FAULTS + s.fault - 1
+        return jg + self.h[mu, gidx, s.assignment, u].sum(axis=1)
 
     def _rows(self, n: int) -> np.ndarray:
         """(n, 1) row indices, cached per batch size."""
@@ -288,7 +327,7 @@ class FastModel:
             ranges = np.where(recharged[:, :, None], 1, ranges)
         # (range loss, u[:, 2::3], is a simulator stress option; the planner plans for the model)
         away = np.where(leaving, prefs, np.where(back, k + 2, s.away))
-        return _State(new_g, fault, ranges, location, commitment, evolve | back, away)
+        return _State(new_g, fault, ranges, location, commitment, evolve | back, away, mu)
 
 
 class RolloutPlanner:
@@ -304,19 +343,33 @@ class RolloutPlanner:
 
     def __init__(
         self,
-        model: Model,
-        pref_table: np.ndarray,
+        pol: Policies | Model,
+        pref_table: np.ndarray | None = None,
+        h_table: np.ndarray | None = None,
         horizon: int = 10,
         samples: int = 8,
         seed: int = 0,
         name: str = "rollout",
         confidence: float = 1.0,
     ) -> None:
+        """`RolloutPlanner(pol)` for a loaded artifact (policy13's planner interface), or
+        `RolloutPlanner(model, pref_table, h_table)` from solve_level1 (no dense bids needed)."""
+        if isinstance(pol, Model):
+            model = pol
+            if pref_table is None or h_table is None:
+                raise ValueError("rollout: a Model needs pref_table and h_table (policies.rollout.solve_level1)")
+        else:
+            model = pol.model
+            bids = pol.bids
+            if pref_table is None:
+                pref_table = preference_table(model, np.asarray(bids))
+            if h_table is None:
+                h_table = central_h(model, lambda idx: np.asarray(bids[idx]))
         if horizon < 1 or samples < 1:
             raise ValueError("rollout: horizon and samples must be >= 1")
         self.model = model
         self.name = name
-        self.fast = FastModel(model, pref_table)
+        self.fast = FastModel(model, pref_table, h_table)
         self.horizon, self.samples = int(horizon), int(samples)
         self.rng = np.random.default_rng(seed)
         self.confidence = float(confidence)
@@ -333,6 +386,7 @@ class RolloutPlanner:
             np.asarray(location, dtype=np.int64)[:, None],
             np.asarray(commitment, dtype=np.int64)[:, None],
             np.ones((len(fault), 1), dtype=bool),
+            np.zeros((len(fault), 1), dtype=np.int64),
             np.zeros((len(fault), 1), dtype=np.int64),
         )
         f, k = self.fast, self.model.k

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,8 +11,14 @@ from policies.artifacts import load_policies, solve_to_dir
 from policies.baselines import Greedy
 from policies.config import preset
 from policies.layout import grid_layout, layout_model
-from policies.rollout import FastModel, RolloutPlanner, _State, preference_table, solve_level1
-from policies.simulate import Dynamics, World, central_prefs, decide_batch, make_world
+from policies.rollout import FastModel, RolloutPlanner, _State, central_h, preference_table, solve_level1
+from policies.simulate import Dynamics, MdpPolicy, World, central_h_table, central_prefs, decide_batch, make_world
+
+
+def _tables(model, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    k = model.k
+    return (rng.integers(0, k + 3, model.n_uav_states).astype(np.int8), rng.random((k + 1, 3**k, k + 1, 36)))
 
 
 def _random_world(model, n: int, seed: int) -> World:
@@ -18,7 +26,7 @@ def _random_world(model, n: int, seed: int) -> World:
     k, z = model.k, model.z
     return World(
         rng.integers(0, 3, (n, k)),
-        np.zeros((n, z), dtype=np.int64),
+        np.zeros((n, z), dtype=np.int64),  # previous assignment: none
         rng.choice([1, 1, 1, 2, 3, 6, 12, 17], (n, z)),
         rng.integers(0, 2, (n, z, k)),
         rng.integers(1, model.q + 1, (n, z)),
@@ -38,8 +46,10 @@ def tiny_pol(tmp_path_factory: pytest.TempPathFactory):
 @pytest.mark.parametrize("z", [2, 3, 7])
 def test_fast_model_is_the_simulators_dynamics_and_greedy(z: int) -> None:
     model = layout_model(grid_layout(z, 3, 2, 4))
-    table = np.random.default_rng(5).integers(0, model.k + 3, model.n_uav_states).astype(np.int8)
-    fast, dyn, greedy = FastModel(model, table), Dynamics.of(model), Greedy(model)
+    fast, greedy = FastModel(model, *_tables(model)), Greedy(model)
+    # step reads neither the bids nor the H table: build those for one UAV (the central model of z UAVs is big)
+    one = dataclasses.replace(model, z=1)
+    dyn = dataclasses.replace(Dynamics.of(one, 0.0, np.zeros((model.n_uav_states, model.k + 3))), model=model)
     w = _random_world(model, 400, z)
     s = _State.of(w)
     values, prefs = central_prefs(greedy, w)
@@ -47,19 +57,34 @@ def test_fast_model_is_the_simulators_dynamics_and_greedy(z: int) -> None:
     assert np.array_equal(np.where(s.available, fast.greedy_prefs(s, keys), s.away), prefs)
     mu = greedy.assign(w, prefs, values)
     assert np.array_equal(fast.greedy_assign(s, keys), mu)
-    assert np.allclose(fast.cost(s, mu, prefs), dyn.cost(w, prefs, mu))
     u = np.random.default_rng(z + 1).random((w.n, dyn.n_uniforms))
     w2, s2 = dyn.step(w, prefs, mu, u), fast.step(s, prefs, mu, u)
     for a, b in (("goals", "goals"), ("fault", "fault"), ("ranges", "ranges"), ("location", "location"),
                  ("commitment", "commitment"), ("available", "available"), ("away_pref", "away")):
         assert np.array_equal(getattr(w2, a), getattr(s2, b)), a
+    assert np.array_equal(s2.assignment, mu)
+
+
+def test_h_table_and_cost_are_the_tied_central_models(tiny_pol) -> None:
+    model, bids = tiny_pol.model, np.asarray(tiny_pol.bids)
+    h = central_h(model, lambda idx: bids[idx])
+    assert np.array_equal(h, central_h_table(model, bids))
+    lv = solve_level1(model)
+    assert np.allclose(lv.h_table, h, rtol=0, atol=1e-9)
+    fast, dyn = FastModel(model, lv.prefs, lv.h_table), Dynamics.of(model, 0.0, bids)
+    w = _random_world(model, 300, 4)
+    w.assignment[:] = np.random.default_rng(2).integers(0, model.k + 1, w.assignment.shape)
+    w.assignment[w.assignment[:, 0] == w.assignment[:, 1], 1] = 0
+    _, ref = central_prefs(MdpPolicy(tiny_pol), w)
+    mu = Greedy(model).assign(w, ref, None)
+    assert np.allclose(fast.cost(_State.of(w), mu, ref), dyn.cost(w, ref, mu))
 
 
 def test_greedy_completion_is_consistent() -> None:
     """Pinning UAV i at its greedy goal and completing greedily gives the greedy joint assignment (the
     property rollout's cost-improvement argument needs)."""
     model = layout_model(grid_layout(6, 4, 3, 3))
-    fast = FastModel(model, np.zeros(model.n_uav_states, dtype=np.int8))
+    fast = FastModel(model, *_tables(model))
     s = _State.of(_random_world(model, 300, 9))
     keys = fast.greedy_keys(s)
     joint = fast.greedy_assign(s, keys)
@@ -83,7 +108,7 @@ def test_rollout_flies_a_partially_faulty_uav_greedy_leaves_idle() -> None:
     w = make_world(model, [2, 2], [1, 2], [[1, 1], [1, 1]])
     greedy_mu = decide_batch(Greedy(model), w)[1][0]
     assert sorted(greedy_mu.tolist()) == [0, greedy_mu.max()] and greedy_mu[1] == 0
-    mu = decide_batch(RolloutPlanner(model, lv.prefs, horizon=8, samples=16), w)[1][0]
+    mu = decide_batch(RolloutPlanner(model, lv.prefs, lv.h_table, horizon=8, samples=16), w)[1][0]
     assert mu[0] > 0 and mu[1] > 0 and mu[0] != mu[1]
 
 
@@ -91,16 +116,35 @@ def test_rollout_keeps_the_base_choice_when_nothing_is_open() -> None:
     model = layout_model(grid_layout(4, 3, 2, 4))
     table = np.full(model.n_uav_states, model.k + 2, dtype=np.int8)
     w = make_world(model, [0, 0, 0], [1, 1, 2, 1], [[1, 1, 1]] * 4, n=3)
-    mu = decide_batch(RolloutPlanner(model, table, horizon=4, samples=4), w)[1]
+    h = np.random.default_rng(1).random((model.k + 1, 3**model.k, model.k + 1, 36))
+    mu = decide_batch(RolloutPlanner(model, table, h, horizon=4, samples=4), w)[1]
     assert not mu.any()
 
 
 def test_rollout_rejects_bad_settings() -> None:
     model = preset("tiny")
+    table, h = _tables(model)
     with pytest.raises(ValueError, match="horizon"):
-        RolloutPlanner(model, np.zeros(model.n_uav_states, dtype=np.int8), horizon=0)
+        RolloutPlanner(model, table, h, horizon=0)
     with pytest.raises(ValueError, match="preference table"):
-        RolloutPlanner(model, np.zeros(5, dtype=np.int8))
+        RolloutPlanner(model, np.zeros(5, dtype=np.int8), h)
+    with pytest.raises(ValueError, match="pref_table and h_table"):
+        RolloutPlanner(model)
+
+
+def test_rollout_from_an_artifact_is_the_planner_interface(tiny_pol) -> None:
+    """policy13's interface: RolloutPlanner(pol) decides valid assignments for a batch of worlds."""
+    from policies.baselines import make_planner
+    from policies.simulate import case_world
+
+    planner = make_planner("rollout", tiny_pol)
+    w = case_world(tiny_pol.model, 2, n=4)
+    mu = decide_batch(planner, w)[1]
+    assert mu.shape == (4, 2)
+    for row in mu:
+        nz = [a for a in row if a]
+        assert len(nz) == len(set(nz)) and all(0 <= a <= tiny_pol.model.k for a in row)
+    assert not mu[:, 1].any()  # UAV 2 severe (case 2): never flies
 
 
 def test_layout_model_for_ten_uavs() -> None:
