@@ -96,11 +96,19 @@ def solve_level1(model: Model, chunk: int = 1 << 20) -> Level1:
         d = space.digits(idx)
         return q[sum(np.asarray(blocks[v])[d[:, v]] * lstrides[v] for v in range(len(lsizes)))]
 
-    out = np.empty(n, dtype=np.int8)
-    for lo in range(0, n, chunk):
-        idx = np.arange(lo, min(n, lo + chunk))
-        d = space.digits(idx)
-        out[lo : lo + len(idx)] = prefs_from_bids(bids_at(idx), d[:, -1], d[:, 1 + k : 1 + 2 * k], k)
+    gc_vars = [*range(1 + k, 1 + 2 * k), len(lsizes) - 1]  # goals and commitment
+    if all(lsizes[v] == space.sizes[v] for v in gc_vars) and solver.lumping is not None:
+        # goals and commitment are not lumped: the preference rule reads the same digits on the lumped
+        # states, so compute it there and spread it back (Lumping.expand)
+        ld = np.stack(np.unravel_index(np.arange(len(q)), lsizes), axis=1)
+        small = prefs_from_bids(q, ld[:, -1], ld[:, 1 + k : 1 + 2 * k], k).astype(np.int8).reshape(lsizes)
+        out = np.ascontiguousarray(solver.lumping.expand(small)).reshape(-1)
+    else:
+        out = np.empty(n, dtype=np.int8)
+        for lo in range(0, n, chunk):
+            idx = np.arange(lo, min(n, lo + chunk))
+            d = space.digits(idx)
+            out[lo : lo + len(idx)] = prefs_from_bids(bids_at(idx), d[:, -1], d[:, 1 + k : 1 + 2 * k], k)
     h = central_h(model, bids_at)
     return Level1(out, h, n, int(np.prod(lsizes)), res.iterations, res.residual, time.perf_counter() - t0)
 

@@ -30,8 +30,9 @@ import numpy as np
 from scipy import stats
 
 from policies._blas import blas_threads
+from policies.artifacts import solve_uav
 from policies.baselines import Greedy
-from policies.central import build_central
+from policies.central import build_central, fault_blocks
 from policies.config import Model, model_from_dict, preset
 from policies.layout import default_priorities, grid_layout, layout_model
 from policies.rollout import FastModel, RolloutPlanner, _State, solve_level1
@@ -83,22 +84,26 @@ def worker(kind: str, model_json: str, out: str) -> None:
     from dataclasses import replace
 
     model = replace(model_from_dict(data), z=z)
+    c0 = time.process_time()
     with blas_threads(1):
         if kind == "level1":
             lv = solve_level1(model)
-            np.savez(out, prefs=lv.prefs)
+            np.savez(out, prefs=lv.prefs, h_table=lv.h_table)
             info = {"states": lv.states, "lumped": lv.lumped_states, "iterations": lv.iterations,
                     "residual": lv.residual, "seconds": lv.seconds}
         else:
             t0 = time.perf_counter()
-            cm = build_central(model)
+            bids = solve_uav(model).bids  # dense level-1 bids (eq. 18): the tied central model reads them
+            blocks = fault_blocks(model, bids)
+            cm = build_central(model, bids, blocks)
             solver = FactoredSolver(cm.mdp)
             res = solver.solve()
             policy = solver.greedy(res.values).astype(np.int16)  # eq. 12, broadcast form over the variables
-            np.savez(out, policy=policy, actions=np.array(cm.actions, dtype=np.int8))
-            info = {"states": cm.mdp.n_states, "lumped": int(np.prod(solver.engine.rshape)),
-                    "actions": len(cm.actions), "iterations": res.iterations, "residual": res.residual,
-                    "seconds": time.perf_counter() - t0}
+            np.savez(out, policy=policy, actions=np.array(cm.actions, dtype=np.int8), fault_digit=cm.fault_digit)
+            info = {"states": model.n_central_states, "lumped": int(np.prod(solver.engine.rshape)),
+                    "fault_blocks": int(cm.n_fault_values), "actions": len(cm.actions),
+                    "iterations": res.iterations, "residual": res.residual, "seconds": time.perf_counter() - t0}
+    info["cpu_seconds"] = time.process_time() - c0
     info["peak_mib"] = peak_mib()
     print(json.dumps(info))
 
@@ -120,31 +125,37 @@ def solved(kind: str, model: Model, key: str) -> tuple[dict[str, Any], np.lib.np
 
 
 class ExactCentral:
-    """The solved exact level 2 (eq. 12) with level-1 preferences (the solved bids): the paper's policy."""
+    """The solved exact level 2 (eq. 12, policy13's tied central model on fault blocks) with the level-1
+    preferences (the solved bids): the MDP policy, for teams where it fits."""
 
     name = "exact"
 
-    def __init__(self, model: Model, fast: FastModel, policy: np.ndarray, actions: np.ndarray) -> None:
+    def __init__(self, model: Model, fast: FastModel, arrays: Any) -> None:
         self.model, self.fast = model, fast
-        self.policy = policy  # broadcast form: (3,)*k, a (1), u_i = (d, phi, p) per UAV
-        self.actions = np.asarray(actions, dtype=np.int64)
+        self.policy = arrays["policy"]  # broadcast form over (g..., A, u_1..u_z), u = d * B + fault block
+        self.actions = np.asarray(arrays["actions"], dtype=np.int64)
+        self.fault_digit = np.asarray(arrays["fault_digit"], dtype=np.int64)
+        self.nf = int(self.fault_digit.max()) + 1
 
     def uav_preferences(
         self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Level-1 preferences of N UAV states (values unused by assign)."""
+        n = len(fault)
+        one = np.zeros((n, 1), np.int64)
         s = _State(np.asarray(goals), np.asarray(fault)[:, None], np.asarray(ranges)[:, None, :],
-                   np.asarray(location)[:, None], np.asarray(commitment)[:, None],
-                   np.ones((len(fault), 1), bool), np.zeros((len(fault), 1), np.int64))
+                   np.asarray(location)[:, None], np.asarray(commitment)[:, None], np.ones((n, 1), bool), one, one)
         p = self.fast.ref_prefs(s)[:, 0]
-        return np.zeros((len(p), self.model.k + 3)), p
+        return np.zeros((n, self.model.k + 3)), p
 
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """The exact central policy's assignment for each central state."""
+        """The exact central policy's assignment for each central state (a UAV preferring charge is away)."""
         k, z = self.model.k, self.model.z
-        phi = self.fast.fclass[world.fault - 1]
-        u = (world.available.astype(np.int64) * 3 + phi) * (k + 3) + prefs
-        idx = (*(world.goals[:, j] for j in range(k)), np.zeros(world.n, np.int64), *(u[:, i] for i in range(z)))
+        d = world.available & (prefs != k + 1)
+        u = d.astype(np.int64) * self.nf + self.fault_digit[world.fault - 1]
+        a = world.assignment @ ((k + 1) ** np.arange(z - 1, -1, -1))
+        digits = [*(world.goals[:, j] for j in range(k)), a, *(u[:, i] for i in range(z))]
+        idx = tuple(np.zeros_like(x) if self.policy.shape[v] == 1 else x for v, x in enumerate(digits))
         return self.actions[self.policy[idx]]
 
 
@@ -180,8 +191,7 @@ def closed_loop(model: Model, fast: FastModel, planner: Any, w0: World, seeds: n
         s = _State.of(w)
         ref = np.where(s.available, fast.ref_prefs(s), s.away)
         total += model.gamma**t * fast.cost(s, mu, ref)
-        s2 = fast.step(s, prefs, mu, u[:, t])
-        w = World(s2.goals, mu, s2.fault, s2.ranges, s2.location, s2.commitment, s2.available, s2.away)
+        w = fast.step(s, prefs, mu, u[:, t]).world()
     return total
 
 
@@ -203,8 +213,7 @@ def visited(model: Model, fast: FastModel, planner: Any, w0: World, seeds: np.nd
     for t in range(epochs):
         out.append(w)
         prefs, mu = decide_batch(planner, w)
-        s2 = fast.step(_State.of(w), prefs, mu, u[:, t])
-        w = World(s2.goals, mu, s2.fault, s2.ranges, s2.location, s2.commitment, s2.available, s2.away)
+        w = fast.step(_State.of(w), prefs, mu, u[:, t]).world()
     return World(*(np.concatenate([getattr(x, f) for x in out]) for f in
                    ("goals", "assignment", "fault", "ranges", "location", "commitment", "available", "away_pref")))
 
@@ -220,20 +229,22 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
     """One row of the table."""
     model = config_model(spec)
     l1, l1_arr = solved("level1", model, level1_key(model))
-    fast = FastModel(model, l1_arr["prefs"])
+    fast = FastModel(model, l1_arr["prefs"], l1_arr["h_table"])
     row: dict[str, Any] = {
         "config": spec, "z": model.z, "k": model.k, "q": model.q,
-        "level1": {kk: l1[kk] for kk in ("states", "lumped", "iterations", "seconds", "peak_mib")},
+        "level1": {kk: l1[kk] for kk in ("states", "lumped", "iterations", "seconds", "cpu_seconds", "peak_mib")},
     }
     planners: dict[str, Any] = {
         "greedy": Greedy(model),
-        "rollout": RolloutPlanner(model, l1_arr["prefs"], horizon=args.horizon, samples=args.samples),
+        "rollout": RolloutPlanner(model, l1_arr["prefs"], l1_arr["h_table"], horizon=args.horizon,
+                                  samples=args.samples, confidence=args.confidence),
     }
     # exact level 2 where it fits: z <= 3 and k <= 3 (the lumped z = 3, k = 3 level 2 has 884,736 states)
     if model.z <= 3 and model.k <= 3:
         c, c_arr = solved("central", model, "l2-" + model.hash[:16])
-        row["central"] = {kk: c[kk] for kk in ("states", "lumped", "actions", "iterations", "seconds", "peak_mib")}
-        planners = {"exact": ExactCentral(model, fast, c_arr["policy"], c_arr["actions"]), **planners}
+        row["central"] = {kk: c[kk] for kk in ("states", "lumped", "fault_blocks", "actions", "iterations",
+                                               "seconds", "cpu_seconds", "peak_mib")}
+        planners = {"exact": ExactCentral(model, fast, c_arr), **planners}
     else:
         row["central"] = {"states": model.n_central_states, "exact": "does not fit"}
     seeds = np.arange(args.episodes)
@@ -296,6 +307,7 @@ def main() -> None:
     p.add_argument("--decisions", type=int, default=200)
     p.add_argument("--horizon", type=int, default=10)
     p.add_argument("--samples", type=int, default=8)
+    p.add_argument("--confidence", type=float, default=1.0)
     p.add_argument("--starts", nargs="+", default=["nominal", "faults"], choices=["nominal", "faults"])
     p.add_argument("--json", action="store_true")
     p.add_argument("--worker", nargs=3, metavar=("KIND", "MODEL", "OUT"), help=argparse.SUPPRESS)
@@ -313,7 +325,7 @@ def main() -> None:
             print(f"bench_scale: {spec} done in {row['bench_seconds']} s", file=sys.stderr, flush=True)
     load = os.getloadavg()
     meta = {"load_avg": [round(x, 2) for x in load], "cpus": os.cpu_count(), "horizon": args.horizon,
-            "samples": args.samples, "episodes": args.episodes, "epochs": args.epochs}
+            "samples": args.samples, "confidence": args.confidence, "episodes": args.episodes, "epochs": args.epochs}
     if args.json:
         print(json.dumps({"meta": meta, "rows": rows}, indent=1))
     else:
