@@ -171,3 +171,40 @@ def mission_model(mission: Mission) -> Model:
 def load_mission_model(path: str | Path) -> Model:
     """`solve --mission F.toml`: load the mission and derive its model (MissionError / ModelError on bad input)."""
     return mission_model(load_mission(path))
+
+
+def demo_grid(k: int) -> tuple[int, int]:
+    """A small grid for a generated demo with k goals: 2 x 4 (the paper's) up to k = 5, then 3 x 3 cells
+    per extra row pair; the level-1 model has 18 * 2^k * 3^k * q * (k + 1) states."""
+    return (2, 4) if k <= 5 else (3, 3)
+
+
+def team_policy(mission: Mission, cache: Path | None = None) -> object:
+    """The station's policy look-up for a team of any size (gcs_assign.decide.PolicyLookup): level 1
+    solved exactly (factored, lumped; cached by model hash under `cache`), level 2 decided online by
+    multiagent rollout (policies.rollout), wrapped by policies.baselines.StationPolicy."""
+    import numpy as np
+
+    from policies.baselines import StationPolicy
+    from policies.rollout import RolloutPlanner, solve_level1
+
+    model = mission_model(mission)
+    path = None if cache is None else cache / f"level1-{model.hash[:16]}.npz"
+    if path is not None and path.exists():
+        arr = np.load(path)
+        prefs, h = arr["prefs"], arr["h_table"]
+    else:
+        lv = solve_level1(model)
+        prefs, h = lv.prefs, lv.h_table
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(path, prefs=prefs, h_table=h)
+    return StationPolicy(RolloutPlanner(model, prefs, h), model)
+
+
+def demo_team(vehicles: int, goals: int, out_dir: Path) -> tuple[Path, object]:
+    """What `gcs-assign demo --vehicles Z --goals K` needs: a generated mission in out_dir (demo_grid) and
+    its station policy (team_policy, level 1 cached in out_dir)."""
+    rows, cols = demo_grid(goals)
+    mission_path, _ = write_mission(GridSpec(vehicles, goals, rows, cols), out_dir / f"team-{vehicles}x{goals}.toml")
+    return mission_path, team_policy(load_mission(mission_path), out_dir)

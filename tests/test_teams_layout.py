@@ -90,3 +90,23 @@ def test_bad_requests_are_one_line_errors(
 def test_spec_check_names_the_option() -> None:
     with pytest.raises(LayoutError, match="--cols 101"):
         GridSpec(2, 2, 1, 101).check()
+
+
+def test_demo_team_gives_a_station_policy_for_six_uavs(tmp_path: Path) -> None:
+    """The demo's seam: a generated mission and a policy look-up that assigns distinct goals to 6 UAVs."""
+    from gcs_assign.layout_model import demo_team
+
+    mission_path, pol = demo_team(6, 2, tmp_path)
+    m = load_mission(mission_path)
+    assert m.z == 6 and m.k == 2
+    goals = list(m.initial_priorities)
+    faults = [1, 1, 2, 1, 12, 1]
+    prefs = []
+    for i in range(6):
+        vals = pol.uav_values(faults[i], [1, 1], goals, m.base.region, 0)
+        prefs.append(pol.preference(vals, 0, goals))
+    mu = pol.central_assignment(goals, [0] * 6, faults, prefs, [True] * 6)
+    busy = [a for a in mu if a]
+    assert sorted(busy) == [1, 2]  # both open goals flown, each by one UAV
+    assert mu[4] == 0  # the severe UAV (camera dead) is not sent
+    assert list(tmp_path.glob("level1-*.npz"))  # level 1 cached for the next run
