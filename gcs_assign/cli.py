@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "key": ("key", "make a MAVLink 2 signing key file (32 random bytes, mode 0600)"),
     "vehicle": ("vehicle", "operator actions on a vehicle of a running station (battery swap done)"),
     "reproduce": ("reproduce", "the paper's section 4.2 trajectories from the paper profile"),
+    "mission": ("mission", "write generated missions (grid layout, goals spread, base in a corner)"),
 }
 
 
