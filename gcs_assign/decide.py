@@ -31,6 +31,7 @@ class PolicyLookup(Protocol):
         faults: Sequence[int],
         preferences: Sequence[int],
         available: Sequence[bool],
+        range_flags: Sequence[Sequence[int]] | None = None,
     ) -> tuple[int, ...]: ...
 
 
@@ -117,7 +118,8 @@ def decide(
     new = tuple(
         int(a)
         for a in policy.central_assignment(
-            goals, assignment, [u.fault for u in uavs], prefs, [u.available for u in uavs]
+            goals, assignment, [u.fault for u in uavs], prefs, [u.available for u in uavs],
+            range_flags=[list(u.range_flags) for u in uavs],  # eq. 8: no UAV sent to a goal out of its range
         )
     )
     prev = tuple(int(a) for a in assignment)

@@ -51,7 +51,9 @@ class Greedy:
         flags = self._flags.pop(0)
         return len(flags) + 1 if not any(flags) else 0  # charge, or goal 1
 
-    def central_assignment(self, goals, assignment, faults, preferences, available: Sequence[bool]) -> tuple:
+    def central_assignment(
+        self, goals, assignment, faults, preferences, available: Sequence[bool], range_flags=None
+    ) -> tuple:
         self.calls.append((tuple(goals), tuple(faults), tuple(available)))
         open_goals = [j + 1 for j, p in enumerate(goals) if p > 0]
         out = []

@@ -31,7 +31,9 @@ class GoalPerUav:
     def preference(self, values, commitment, goals=None) -> int:
         return 0
 
-    def central_assignment(self, goals, assignment, faults, preferences, available: Sequence[bool]) -> tuple:
+    def central_assignment(
+        self, goals, assignment, faults, preferences, available: Sequence[bool], range_flags=None
+    ) -> tuple:
         self.calls.append((tuple(goals), tuple(faults), tuple(available)))
         return tuple(i + 1 if a else 0 for i, a in enumerate(available))
 
@@ -143,7 +145,9 @@ def test_a_faulty_unavailable_uav_gets_no_task_and_reboot_reuploads() -> None:
 class AllIdle(GoalPerUav):
     """Assigns nothing: every UAV should come home."""
 
-    def central_assignment(self, goals, assignment, faults, preferences, available: Sequence[bool]) -> tuple:
+    def central_assignment(
+        self, goals, assignment, faults, preferences, available: Sequence[bool], range_flags=None
+    ) -> tuple:
         self.calls.append((tuple(goals), tuple(faults), tuple(available)))
         return (0,) * len(available)
 
