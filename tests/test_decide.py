@@ -15,6 +15,7 @@ class RecordingPolicy:
     def __init__(self) -> None:
         self.level1_calls: list[tuple] = []
         self.central_calls: list[tuple] = []
+        self.range_calls: list[list[tuple[int, ...]] | None] = []
 
     def uav_values(self, fault, range_flags, goals, location, commitment) -> np.ndarray:
         self.level1_calls.append((fault, tuple(range_flags), tuple(goals), location, commitment))
@@ -32,8 +33,10 @@ class RecordingPolicy:
         faults: Sequence[int],
         preferences: Sequence[int],
         available: Sequence[bool],
+        range_flags: Sequence[Sequence[int]] | None = None,
     ) -> tuple[int, ...]:
         call = (tuple(goals), tuple(assignment), tuple(faults), tuple(preferences), tuple(available))
+        self.range_calls.append(None if range_flags is None else [tuple(r) for r in range_flags])
         self.central_calls.append(call)
         return tuple(p + 1 if a and p < len(goals) else 0 for p, a in zip(preferences, available, strict=True))
 
@@ -59,6 +62,7 @@ def test_decide_passes_state_and_reports_changes() -> None:
     # commitments: UAV 1 assigned goal 2 (open), UAV 2 goal 1 (open)
     assert pol.level1_calls == [(1, (1, 1, 1), (2, 2, 1), 2, 2), (12, (1, 0, 1), (2, 2, 1), 1, 1)]
     assert pol.central_calls == [((2, 2, 1), (2, 1), (1, 12), (1, 0), (True, False))]
+    assert pol.range_calls == [[(1, 1, 1), (1, 0, 1)]]  # eq. 8 flags reach the central look-up
     assert d.assignment == (2, 0)
     assert d.changed == (False, True)
     assert d.preferences == ("goal2", "goal1")
