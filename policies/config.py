@@ -281,7 +281,7 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
         raise ModelError("profile", profile, f"unknown profile (choose from {', '.join(PROFILES)})")
     k = _int("k", top["k"], 1, 6)
     q = _int("q", top["q"], 1, 64)
-    z = _int("z", top["z"], 1, 4)
+    z = _int("z", top["z"], 1, 10)  # teams up to 10 UAVs (docs/teams.md); the solver refuses what does not fit
     gamma = _num("gamma", top["gamma"], lo=0.0, hi=1.0, lo_open=True)
     if gamma >= 1.0:
         raise ModelError("gamma", top["gamma"], "must be < 1 (infinite-horizon discounted model)")

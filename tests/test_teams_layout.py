@@ -110,3 +110,20 @@ def test_demo_team_gives_a_station_policy_for_six_uavs(tmp_path: Path) -> None:
     assert sorted(busy) == [1, 2]  # both open goals flown, each by one UAV
     assert mu[4] == 0  # the severe UAV (camera dead) is not sent
     assert list(tmp_path.glob("level1-*.npz"))  # level 1 cached for the next run
+
+
+def test_solve_mission_derives_the_model_from_the_mission_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import json
+
+    m = tmp_path / "m.toml"
+    new = ["mission", "new", "--vehicles", "2", "--goals", "2", "--rows", "2", "--cols", "2", "--out", str(m)]
+    assert main(new) == 0
+    out = tmp_path / "pol"
+    capsys.readouterr()
+    assert main(["solve", "--mission", str(m), "--out", str(out), "--quiet", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    model = load_mission_model(m)
+    assert figures["model_hash"] == model.hash  # the artifacts are for the mission's own geometry
+    assert figures["levels"]["central"]["states"] == model.n_central_states
+    assert main(["solve", "--mission", str(tmp_path / "absent.toml"), "--out", str(out)]) == 2
+    assert "absent.toml" in capsys.readouterr().err

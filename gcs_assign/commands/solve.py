@@ -16,14 +16,28 @@ PROGRESS_EVERY = 25
 
 
 def add_model_args(parser: argparse.ArgumentParser) -> None:
-    """--preset NAME | --model FILE (exactly one)."""
+    """--preset NAME | --model FILE | --mission F.toml (exactly one)."""
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--preset", choices=PRESETS, help="a built-in model (paper = Table 2, tiny = cross-check size)")
     group.add_argument("--model", type=Path, metavar="FILE", help="a model TOML file (see docs/model.md)")
+    group.add_argument("--mission", type=Path, metavar="F.toml",
+                       help="a mission file: the model is derived from its geometry (docs/teams.md)")  # fmt: skip
 
 
 def model_from_args(args: argparse.Namespace) -> Model:
     """The model named by --preset or --model (in --profile, if given); a bad file or field is a CommandError."""
+    if getattr(args, "mission", None):
+        from gcs_assign.layout_model import load_mission_model
+        from gcs_assign.mission import MissionError
+
+        try:
+            model = load_mission_model(args.mission)
+        except (MissionError, ModelError) as exc:
+            raise CommandError(str(exc)) from None
+        except OSError as exc:
+            raise CommandError(f"--mission {args.mission}: {exc.strerror or exc}") from None
+        profile = getattr(args, "profile", None)
+        return model if profile is None else with_profile(model, profile)
     try:
         model = preset(args.preset) if args.preset else load_model(args.model)
         profile = getattr(args, "profile", None)
