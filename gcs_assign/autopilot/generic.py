@@ -8,9 +8,9 @@ NAV commands, else the standard modes SAFE_RECOVERY and LAND.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
-from gcs_assign.autopilot.px4 import px4_items
 from gcs_assign.mavlink.commands import (
     Command,
     CommandTracker,
@@ -26,7 +26,7 @@ from gcs_assign.mavlink.commands import (
     cmd_set_standard_mode,
 )
 from gcs_assign.mavlink.link import mavlink
-from gcs_assign.mavlink.mission_transfer import same_mission
+from gcs_assign.mavlink.mission_transfer import MissionItem, _check_latlon, _deg_e7, same_mission
 
 STANDARD_MODES: dict[str, int] = {
     "POSITION_HOLD": mavlink.MAV_STANDARD_MODE_POSITION_HOLD,
@@ -39,6 +39,51 @@ STANDARD_MODES: dict[str, int] = {
     "TAKEOFF": mavlink.MAV_STANDARD_MODE_TAKEOFF,
 }
 """MAV_STANDARD_MODE values by name (MAV_CMD_DO_SET_STANDARD_MODE)."""
+
+
+def plain_items(
+    home: tuple[float, float, float],
+    waypoints: list[tuple[float, float, float]],
+    alt_m: float,
+    *,
+    takeoff: bool,
+) -> list[MissionItem]:
+    """A sweep in the mission protocol's plain layout (no home placeholder; PX4's and generic autopilots'):
+    NAV_TAKEOFF above home (on the ground), then the NAV_WAYPOINTs, altitudes relative to home; yaw NaN (keep
+    the autopilot's heading), as QGC writes for PX4."""
+    if not math.isfinite(alt_m) or alt_m <= 0:
+        raise ValueError(f"altitude must be > 0, got {alt_m}")
+    _check_latlon(home[0], home[1], "home")
+    frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    items: list[MissionItem] = []
+    if takeoff:
+        items.append(
+            MissionItem(
+                command=mavlink.MAV_CMD_NAV_TAKEOFF,
+                frame=frame,
+                param4=math.nan,
+                x=_deg_e7(home[0]),
+                y=_deg_e7(home[1]),
+                z=float(alt_m),
+            )
+        )
+    for i, wp in enumerate(waypoints):
+        lat, lon = float(wp[0]), float(wp[1])
+        alt = float(wp[2]) if len(wp) > 2 else float(alt_m)
+        _check_latlon(lat, lon, f"waypoint {i}")
+        if not math.isfinite(alt):
+            raise ValueError(f"waypoint {i}: altitude must be finite, got {alt}")
+        items.append(
+            MissionItem(
+                command=mavlink.MAV_CMD_NAV_WAYPOINT,
+                frame=frame,
+                param4=math.nan,
+                x=_deg_e7(lat),
+                y=_deg_e7(lon),
+                z=alt,
+            )
+        )
+    return items
 
 
 class Generic:
@@ -82,7 +127,7 @@ class Generic:
         takeoff: bool,
     ) -> list[Any]:
         """Takeoff (on the ground) as item 0, then the waypoints, as the mission protocol lays them out."""
-        return px4_items(home, waypoints, alt_m, takeoff=takeoff)
+        return plain_items(home, waypoints, alt_m, takeoff=takeoff)
 
     def same_mission(self, read_back: list[Any], planned: list[Any]) -> bool:
         """Every item counts."""

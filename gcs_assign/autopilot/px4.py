@@ -8,13 +8,12 @@ MAV_CMD_MISSION_START; the AUTO.MISSION mode is the fallback for autopilots (MAV
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
+from gcs_assign.autopilot.generic import Generic
 from gcs_assign.autopilot.modes import px4_mode_name, px4_mode_number
 from gcs_assign.mavlink.commands import (
     Command,
-    CommandTracker,
     Fallback,
     Sequence,
     SetCurrentMessage,
@@ -27,56 +26,11 @@ from gcs_assign.mavlink.commands import (
     cmd_set_mode_raw,
 )
 from gcs_assign.mavlink.link import mavlink
-from gcs_assign.mavlink.mission_transfer import MissionItem, _check_latlon, _deg_e7, same_mission
 
 MAV_COMP_ID_AUTOPILOT1 = mavlink.MAV_COMP_ID_AUTOPILOT1
 
 
-def px4_items(
-    home: tuple[float, float, float],
-    waypoints: list[tuple[float, float, float]],
-    alt_m: float,
-    *,
-    takeoff: bool,
-) -> list[MissionItem]:
-    """A sweep without a home placeholder: NAV_TAKEOFF above home (on the ground), then the NAV_WAYPOINTs,
-    altitudes relative to home; yaw NaN (keep the autopilot's heading), as QGC writes for PX4."""
-    if not math.isfinite(alt_m) or alt_m <= 0:
-        raise ValueError(f"altitude must be > 0, got {alt_m}")
-    _check_latlon(home[0], home[1], "home")
-    frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    items: list[MissionItem] = []
-    if takeoff:
-        items.append(
-            MissionItem(
-                command=mavlink.MAV_CMD_NAV_TAKEOFF,
-                frame=frame,
-                param4=math.nan,
-                x=_deg_e7(home[0]),
-                y=_deg_e7(home[1]),
-                z=float(alt_m),
-            )
-        )
-    for i, wp in enumerate(waypoints):
-        lat, lon = float(wp[0]), float(wp[1])
-        alt = float(wp[2]) if len(wp) > 2 else float(alt_m)
-        _check_latlon(lat, lon, f"waypoint {i}")
-        if not math.isfinite(alt):
-            raise ValueError(f"waypoint {i}: altitude must be finite, got {alt}")
-        items.append(
-            MissionItem(
-                command=mavlink.MAV_CMD_NAV_WAYPOINT,
-                frame=frame,
-                param4=math.nan,
-                x=_deg_e7(lat),
-                y=_deg_e7(lon),
-                z=alt,
-            )
-        )
-    return items
-
-
-class Px4:
+class Px4(Generic):
     """PX4 as the station drives it (docs/link.md, "Autopilot dialects")."""
 
     name = "px4"
@@ -95,24 +49,6 @@ class Px4:
         """MAV_CMD_DO_SET_MODE: base mode CUSTOM_MODE_ENABLED, param2 main mode, param3 sub mode."""
         main, sub = px4_mode_number(mode)
         return cmd_set_mode_raw(mode.strip().upper(), mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
-
-    def mission_items(
-        self,
-        home: tuple[float, float, float],
-        waypoints: list[tuple[float, float, float]],
-        alt_m: float,
-        *,
-        takeoff: bool,
-    ) -> list[Any]:
-        """Takeoff (on the ground) as item 0, then the waypoints: no home placeholder."""
-        return px4_items(home, waypoints, alt_m, takeoff=takeoff)
-
-    def same_mission(self, read_back: list[Any], planned: list[Any]) -> bool:
-        """Every item counts (PX4 has no home item); floats within the float32 round trip."""
-        return same_mission(read_back, planned, home_item=False)
-
-    def _tracker(self, target_sysid: int, cmd: Command, **kw: Any) -> CommandTracker:
-        return CommandTracker(target_sysid, cmd, MAV_COMP_ID_AUTOPILOT1, **kw)
 
     def _start(self, target_sysid: int, **kw: Any) -> Fallback:
         return Fallback(
