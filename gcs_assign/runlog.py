@@ -124,20 +124,11 @@ def _one(value: Any, kind: pa.DataType) -> pa.Array:
 
 def check_writable(path: str | Path) -> None:
     """Raise RunLogError (one line) unless a recording can be written at `path`; leaves no file behind."""
-    target = Path(path)
-    if target.is_dir():
-        raise RunLogError(f"{target}: is a directory, not a file")
-    if not target.parent.is_dir():
-        raise RunLogError(f"{target}: directory {target.parent} does not exist")
-    existed = target.exists()
-    try:
-        with open(target, "ab"):
-            pass
-    except OSError as exc:
-        raise RunLogError(f"{target}: cannot write recording ({exc.strerror or exc})") from None
-    if not existed:
-        with contextlib.suppress(OSError):
-            target.unlink()
+    from gcs_assign.paths import unwritable_reason
+
+    reason = unwritable_reason(path, "recording")
+    if reason is not None:
+        raise RunLogError(f"{Path(path)}: {reason}")
 
 
 def _probe_viewer(url: str, timeout_s: float = 1.0) -> None:

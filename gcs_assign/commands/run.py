@@ -120,20 +120,11 @@ def check_connect_url(url: str) -> None:
 
 def check_writable(path: str, option: str) -> None:
     """A one-line CommandError unless `path` can be written (tried for real; a new file is removed again)."""
-    target = Path(path)
-    if target.is_dir():
-        raise CommandError(f"{option} {path}: is a directory, not a file")
-    if not target.parent.is_dir():
-        raise CommandError(f"{option} {path}: directory {target.parent} does not exist")
-    existed = target.exists()
-    try:
-        with open(target, "ab"):
-            pass
-    except OSError as exc:
-        raise CommandError(f"{option} {path}: cannot write ({exc.strerror or exc})") from None
-    if not existed:
-        with contextlib.suppress(OSError):
-            target.unlink()
+    from gcs_assign.paths import unwritable_reason
+
+    reason = unwritable_reason(path)
+    if reason is not None:
+        raise CommandError(f"{option} {path}: {reason}")
 
 
 def _check_state_dir(folder: Path) -> None:
