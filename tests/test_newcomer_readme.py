@@ -61,9 +61,13 @@ def test_every_session_command_parses() -> None:
 
 
 def test_figures_and_placeholders() -> None:
-    assert "1.5-2 s" not in README  # one solver figure, the one bench_solver.py prints
-    assert README.count("1.05 s") >= 2
-    assert "## Flying ArduPilot SITL\n\nSee docs/sitl.md.\n" in README
+    import re
+
+    assert "1.5-2 s" not in README  # one solver figure, the one bench_solver.py prints, wherever it is quoted
+    figures = set(re.findall(r"both (?:MDP )?levels[^0-9]{0,20}?about ([0-9.]+) s", README))
+    assert len(figures) == 1, figures
+    sitl = README.split("## Flying ArduPilot SITL\n", 1)[1].split("\n## ", 1)[0]
+    assert "../shared/sitl/arducopter" in sitl and "gcs-assign run --connect" in sitl and "docs/sitl.md" in sitl
     assert "about 8 minutes" in README
     assert "pip install '.[serial]'" in README
 

@@ -65,7 +65,8 @@ def test_status_of_a_real_station_fills_every_column(
     assert main(["status"]) == 0
     vehicles, goals = _tables(capsys.readouterr().out)
     assert vehicles[0] == (
-        "station sysid 254 compid 191  sim time 0.0 s  decision epoch 0  uploads ok 0, failed 0, retried 0"
+        "station sysid 254 compid 191  sim time 0.0 s  decision epoch 0  "
+        "uploads ok 0, failed 0, launch_failed 0, retried 0, held 0, sent 0"
     )
     assert vehicles[1].split()[:7] == ["sysid", "soc", "range", "fault", "avail", "region", "mode"]
     regions = [g.region for g in station.mission.goals]

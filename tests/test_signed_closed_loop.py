@@ -139,7 +139,7 @@ def test_signed_case1_with_unsigned_spoofer(tmp_path: Path, policies_cache: str)
             st.step()
             time.sleep(0.01)
         assert not link.pin_stats()["pinned"] and link.stats()["rejected"]["unsigned"] > 0
-        mock = _start_mock(port, key, duration_s=120)
+        mock = _start_mock(port, key, duration_s=120 * SPEED)  # simulated s
         samples: list[tuple[float | None, int | None]] = []
         finished: list[int] = []
         try:
@@ -196,7 +196,7 @@ def test_wrong_key_fleet_is_never_heard(tmp_path: Path, policies_cache: str) -> 
     port = _free_udp_port()
     with open_station(_station_args(key), f"udpin:127.0.0.1:{port}") as r:
         st, link = r.station, r.link
-        mock = _start_mock(port, wrong, duration_s=30)
+        mock = _start_mock(port, wrong, duration_s=30 * SPEED)
         try:
             st.started = st.clock()
             t_end = time.monotonic() + 4.0  # 100 simulated s of telemetry at speed 25

@@ -81,7 +81,7 @@ def test_link_loss_reassigns_and_recovers(tmp_path, monkeypatch) -> None:
     try:
         with open_station(args, f"udpin:127.0.0.1:{port}") as r:
             st = r.station
-            mock = start_mock(1, relay.port, 10.0, 0, None, [], duration_s=200)
+            mock = start_mock(1, relay.port, 10.0, 0, None, [], duration_s=2000)  # simulated s: 200 wall s
             st.started = st.clock()
 
             def run_until(pred, timeout_s: float) -> bool:
@@ -102,7 +102,9 @@ def test_link_loss_reassigns_and_recovers(tmp_path, monkeypatch) -> None:
             t_cut = time.monotonic()
             assert run_until(lambda: not st.vehicles[2].last_snapshot.available, 10)
             silent_s = time.monotonic() - t_cut
-            assert 3.5 <= silent_s < 6.0  # the 3.5 s link-loss timeout, wall time
+            # the 3.5 s link-loss timeout, wall time, counted from the last frame heard: with the streams the station
+            # now asks for, that frame may precede the cut by up to one heartbeat period (1 s)
+            assert 2.5 <= silent_s < 6.0
             lost = st.decisions[-1]
             assert len(st.decisions) > n_before and not lost.uavs[1].available
             assert st.assignment[1] == 0

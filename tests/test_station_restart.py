@@ -46,7 +46,7 @@ def test_kill9_and_restart_resumes_mission(tmp_path) -> None:
     journal = tmp_path / "journal.sqlite"
     mock = subprocess.Popen(
         [sys.executable, "-m", "sitl_mock.cli", "--vehicles", "2", "--out", f"udpout:127.0.0.1:{port}",
-         "--scenario", "builtin:case1", "--speed", "15", "--duration", "200"],
+         "--scenario", "builtin:case1", "--speed", "15", "--duration", "3000"],  # simulated s (200 wall s at speed 15)
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     station_cmd = [sys.executable, "-m", "gcs_assign", "run", "--connect", f"udpin:127.0.0.1:{port}",

@@ -7,8 +7,6 @@ import json
 from pathlib import Path
 
 from gcs_assign.cli import CommandError
-from gcs_assign.layout_model import PAPER_ORIGIN, GridSpec, LayoutError, parse_origin, write_mission
-from gcs_assign.mission import MissionError
 
 DESCRIPTION = "Write generated missions: a grid of regions, the base in a corner, goals spread over the grid."
 
@@ -29,9 +27,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--cell-m", type=float, default=250.0, metavar="M", help="cell side in metres (default 250)")
     p.add_argument(
         "--origin",
-        default=f"{PAPER_ORIGIN[0]},{PAPER_ORIGIN[1]}",
+        default=None,
         metavar="LAT,LON",
-        help="south-west corner of the grid (default: ArduPilot SITL's home)",
+        help="south-west corner of the grid (default: ArduPilot SITL's home, -35.363261,149.165230)",
     )
     p.add_argument("--out", type=Path, required=True, metavar="F.toml", help="mission file to write")
     p.add_argument("--json", action="store_true", help="print what was written as JSON")
@@ -39,8 +37,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate the request, write the mission and its model, report."""
+    # imported here: the mission model pulls in pymavlink, which every `gcs-assign` start would pay for
+    from gcs_assign.layout_model import PAPER_ORIGIN, GridSpec, LayoutError, parse_origin, write_mission
+    from gcs_assign.mission import MissionError
+
     try:
-        spec = GridSpec(args.vehicles, args.goals, args.rows, args.cols, args.cell_m, parse_origin(args.origin))
+        origin = parse_origin(args.origin) if args.origin else PAPER_ORIGIN
+        spec = GridSpec(args.vehicles, args.goals, args.rows, args.cols, args.cell_m, origin)
         spec.check()
         mission_path, model_path = write_mission(spec, args.out)
     except LayoutError as exc:
