@@ -347,7 +347,10 @@ def test_px4_mission_accepted_started_progress_and_rtl(station: MiniStation, ans
         reached = [m.seq for m in station.seen.get("MISSION_ITEM_REACHED", [])]
         assert reached[: len(items)] == list(range(len(items)))
         assert {m.seq for m in station.seen["MISSION_CURRENT"]} >= {1, 2, 3}
-        assert "AUTO.MISSION" in station.modes
+        if answer_commands:  # MISSION_START switched it to Mission mode; a 1 Hz heartbeat may miss the short mission
+            assert "MISSION" in vehicle.modes
+        else:  # started by the AUTO.MISSION mode: the heartbeat says so (PX4 decoding)
+            assert "AUTO.MISSION" in station.modes
         assert "BATTERY_STATUS" in station.seen or "SYS_STATUS" in station.seen
         # the read-back is the mission we planned (every item counts on PX4), so it would not be uploaded again
         down = station.run(MissionDownload(1, 1, **kw), 10.0)
