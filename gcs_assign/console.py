@@ -4,6 +4,7 @@ change, failed upload, vehicle lost/back or fault change, and a warning when not
 from __future__ import annotations
 
 import contextlib
+import logging
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
@@ -48,12 +49,16 @@ def format_event(ev: dict[str, Any]) -> str | None:
 
 
 class ConsolePrinter:
-    """A `station.listeners` callable: prints `format_event` lines to a stream (stderr by default)."""
+    """A `station.listeners` callable: prints `format_event` lines to a stream (stderr by default). While one
+    exists, the station's own warnings are not printed a second time by Python's last-resort log handler."""
 
     def __init__(self, stream: TextIO | None = None, prefix: str = "") -> None:
         self.stream = stream
         self.prefix = prefix
         self.lines = 0
+        logger = logging.getLogger("gcs_assign")
+        if not logger.handlers:  # no logging configured by the caller: our lines are the console
+            logger.addHandler(logging.NullHandler())
 
     def __call__(self, ev: dict[str, Any]) -> None:
         line = format_event(ev)

@@ -238,3 +238,21 @@ def test_bad_port_is_reported_before_the_heavy_imports(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert proc.stdout.split() == ["2", "False", "False", "False"], proc.stdout + proc.stderr
     assert "port 99999 is out of range" in proc.stderr
+
+
+def test_console_lines_are_not_printed_twice_by_the_last_resort_log_handler() -> None:
+    # In a fresh process (pytest installs log handlers of its own): a station warning reaches the console once,
+    # as the printer's line, not also as Python's bare last-resort "text" line.
+    import subprocess
+    import sys
+
+    code = (
+        "import logging\n"
+        "from gcs_assign.console import ConsolePrinter\n"
+        "p = ConsolePrinter()\n"
+        "logging.getLogger('gcs_assign.station').warning('uav1: PreArm: Need Position Estimate')\n"
+        "p({'sim': 1.0, 'level': 'WARN', 'kind': 'warning', 'text': 'uav1: PreArm: Need Position Estimate'})\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in proc.stderr.splitlines() if "PreArm" in ln]
+    assert len(lines) == 1 and lines[0].startswith("[t"), proc.stderr

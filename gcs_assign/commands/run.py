@@ -212,7 +212,8 @@ def open_station(
         try:  # a pinned address silent past the mission's link-loss timeout gives way to a new one (docs/link.md)
             link = stack.enter_context(
                 Link(urls, sysid=args.sysid, compid=args.compid, signing=signing,
-                     repin_after_s=mission.link.heartbeat_timeout_s)
+                     repin_after_s=mission.link.heartbeat_timeout_s,
+                     silence_warning_s=None)  # run's SilenceWatch says it, with advice (console.py)
             )  # fmt: skip
         except LinkError as exc:
             raise CommandError(f"--connect {' '.join(urls)}: {exc}") from exc
