@@ -6,7 +6,7 @@ import argparse
 
 import pytest
 
-from gcs_assign.commands.demo import execute
+from gcs_assign.commands.demo import execute, thrash
 from gcs_assign.runlog import summarise
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
@@ -41,6 +41,21 @@ def _run(case: int, tmp_path, **kw):
     return res, st
 
 
+def test_thrash_names_achieved_goal_assignments_and_abandoned_sweeps() -> None:
+    rows = [
+        {"epoch": 1, "goals": [2, 2, 1], "assignment": [2, 1]},
+        {"epoch": 2, "goals": [0, 2, 1], "assignment": [2, 3]},  # UAV 2 done with goal 1: fine
+        {"epoch": 3, "goals": [0, 2, 1], "assignment": [3, 1]},  # UAV 1 leaves open goal 2; UAV 2 to achieved 1
+        {"epoch": 4, "goals": [0, 2, 1], "assignment": [0, 0]},
+        {"epoch": 5, "goals": [0, 2, 1], "assignment": [2, 0]},  # back from home: abandons nothing
+    ]
+    assert thrash(rows) == [
+        "epoch 3: UAV 1 left open goal 2 for goal 3",
+        "epoch 3: UAV 2 assigned achieved goal 1",
+        "epoch 3: UAV 2 left open goal 3 for goal 1",
+    ]
+
+
 def _goal_tasks(st, index: int) -> list[int]:
     """Epochs (positions in st.decisions) at which UAV `index` is given a goal."""
     return [n for n, d in enumerate(st.decisions) if d.assignment[index] > 0 and d.uavs[index].available]
@@ -49,6 +64,7 @@ def _goal_tasks(st, index: int) -> list[int]:
 def test_case1_normal_all_goals_and_rrd(tmp_path, policies_cache, capsys) -> None:
     res, st = _run(1, tmp_path, quiet=False)  # as `gcs-assign demo` without --quiet
     assert res["all_goals_achieved"], res
+    assert thrash(res["epochs"]) == []  # the operation profile (issue 13)
     # one epoch per decision: the goals before it (as the policy saw them) and the assignment the station made
     assert [e["epoch"] for e in res["epochs"]] == [d.epoch for d in st.decisions]
     assert [e["goals"] for e in res["epochs"]] == [list(d.goals) for d in st.decisions]
@@ -85,6 +101,7 @@ def test_case1_normal_all_goals_and_rrd(tmp_path, policies_cache, capsys) -> Non
 def test_case2_faulty_uav_serviced_before_any_goal(tmp_path, policies_cache) -> None:
     res, st = _run(2, tmp_path)
     assert res["all_goals_achieved"], res
+    assert thrash(res["epochs"]) == []
     d0 = st.decisions[0]
     assert d0.uavs[1].fault > 4  # severe fault seen from telemetry
     assert d0.assignment[1] == 0 and d0.assignment[0] > 0
@@ -98,6 +115,7 @@ def test_case2_faulty_uav_serviced_before_any_goal(tmp_path, policies_cache) -> 
 def test_case3_low_battery_uav_charges_first(tmp_path, policies_cache) -> None:
     res, st = _run(3, tmp_path)
     assert res["all_goals_achieved"], res
+    assert thrash(res["epochs"]) == []
     d0 = st.decisions[0]
     assert d0.uavs[0].range_flags == (0, 0, 0) and d0.assignment[0] == 0 and d0.assignment[1] > 0
     assert d0.preferences[0] == "charge"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_assign.commands.demo import execute
+from gcs_assign.commands.demo import execute, thrash
 from gcs_assign.runlog import summarise
 
 SCENARIO = Path(__file__).parent / "data" / "lossy_case1.toml"
@@ -23,6 +23,7 @@ def _lossy(tmp_path, seed: int):
 
 def _check(res, st) -> None:
     assert res["all_goals_achieved"], (res, st.events[-15:])
+    assert thrash(res["epochs"]) == []  # no achieved goal re-flown, no open sweep abandoned (issue 13)
     rejected = st.link.stats()["rejected"]
     assert rejected["malformed"] > 0  # the corruption really reached the station, and was dropped
     # every mission the station started was either acknowledged or reported failed: nothing half-done

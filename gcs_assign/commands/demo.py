@@ -118,6 +118,24 @@ def decision_epochs(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     ]
 
 
+def thrash(epochs: list[dict[str, Any]]) -> list[str]:
+    """What an operator would call thrashing, from `decision_epochs` rows: a UAV assigned a goal already achieved
+    (priority 0 before that decision), or taken off a goal that is still open straight to another goal (an
+    abandoned sweep). A UAV sent home first (assignment 0) and later given another goal abandons nothing."""
+    out: list[str] = []
+    prev: list[int] | None = None
+    for row in epochs:
+        goals, assign = row["goals"], row["assignment"]
+        for i, j in enumerate(assign):
+            if j > 0 and goals[j - 1] == 0:
+                out.append(f"epoch {row['epoch']}: UAV {i + 1} assigned achieved goal {j}")
+            was = prev[i] if prev is not None else 0
+            if was > 0 and j > 0 and j != was and goals[was - 1] > 0:
+                out.append(f"epoch {row['epoch']}: UAV {i + 1} left open goal {was} for goal {j}")
+        prev = assign
+    return out
+
+
 def short_trigger(trigger: Any, width: int = 18) -> str:
     """A decision's trigger list for a table cell: the first causes, then how many more."""
     parts = str(trigger).split(",")
