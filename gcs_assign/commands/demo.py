@@ -66,6 +66,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--mock-out", action="append", default=[], metavar="URL",
                         help="a further --out of the mock fleet (QGC or MAVSDK beside the station)")  # fmt: skip
+    parser.add_argument("--vehicles", type=int, metavar="Z",
+                        help="a team beyond the paper: Z UAVs on a generated layout (with --goals; docs/teams.md), "
+                        "decided by multiagent rollout")  # fmt: skip
+    parser.add_argument("--goals", type=int, metavar="K", help="goals of the generated layout (with --vehicles)")
 
 
 def _free_udp_port() -> int:
@@ -235,9 +239,29 @@ def execute(args: argparse.Namespace, policy: Any | None = None) -> tuple[dict[s
     return res, st
 
 
+def _team(args: argparse.Namespace) -> Any | None:
+    """--vehicles Z --goals K: a generated mission (level 1 solved and cached) and its rollout station policy."""
+    if args.vehicles is None and args.goals is None:
+        return None
+    if args.vehicles is None or args.goals is None or args.mission or args.policies:
+        raise CommandError("--vehicles and --goals go together, without --mission or --policies")
+    from gcs_assign.layout_model import LayoutError, demo_team
+    from gcs_assign.provision import cache_dir
+
+    out = cache_dir() / "teams"
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        mission_path, policy = demo_team(args.vehicles, args.goals, out)
+    except LayoutError as exc:
+        raise CommandError(str(exc)) from None
+    args.mission = str(mission_path)
+    args.mock_arg = [*args.mock_arg, f"--vehicles={args.vehicles}"]
+    return policy
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the demo and print the summary (or the JSON result)."""
-    res, _ = execute(args)
+    res, _ = execute(args, policy=_team(args))
     if args.json:
         print(json.dumps(res))
     else:
