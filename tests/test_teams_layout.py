@@ -127,3 +127,26 @@ def test_solve_mission_derives_the_model_from_the_mission_file(tmp_path: Path, c
     assert figures["levels"]["central"]["states"] == model.n_central_states
     assert main(["solve", "--mission", str(tmp_path / "absent.toml"), "--out", str(out)]) == 2
     assert "absent.toml" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(400)
+def test_demo_with_six_vehicles_and_five_goals_completes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    monkeypatch.setenv("GCS_ASSIGN_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "team.json"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["demo", "--vehicles", "6", "--goals", "5", "--json", "--quiet", "--max-wall-s", "150",
+                   "--rrd", str(tmp_path / "team.rrd")])  # fmt: skip
+    out.write_text(buf.getvalue())
+    res = json.loads(buf.getvalue())
+    assert rc == 0 and res["all_goals_achieved"], res
+    assert all(len(e["assignment"]) == 6 and len(e["goals"]) == 5 for e in res["epochs"])
+    first = [a for a in res["epochs"][0]["assignment"] if a > 0]
+    assert len(first) == len(set(first)) >= 2  # several UAVs at once, never two on one goal
+    assert res["assignments"][-1] == [0] * 6
