@@ -349,7 +349,9 @@ def test_px4_mission_accepted_started_progress_and_rtl(station: MiniStation, ans
         assert {m.seq for m in station.seen["MISSION_CURRENT"]} >= {1, 2, 3}
         if answer_commands:  # MISSION_START switched it to Mission mode; a 1 Hz heartbeat may miss the short mission
             assert "MISSION" in vehicle.modes
-        else:  # started by the AUTO.MISSION mode: the heartbeat says so (PX4 decoding)
+        else:  # started by the AUTO.MISSION mode: the heartbeat says so (PX4 decoding); the short mission may end
+            # before MAVSDK's 1 Hz heartbeat, and the vehicle holds in the mode after it: wait up to three beats
+            station.pump(None, 3.0, until=lambda: "AUTO.MISSION" in station.modes)
             assert "AUTO.MISSION" in station.modes
         assert "BATTERY_STATUS" in station.seen or "SYS_STATUS" in station.seen
         # the read-back is the mission we planned (every item counts on PX4), so it would not be uploaded again
