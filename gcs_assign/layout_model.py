@@ -180,26 +180,23 @@ def demo_grid(k: int) -> tuple[int, int]:
 
 
 def team_policy(mission: Mission, cache: Path | None = None) -> object:
-    """The station's policy look-up for a team of any size (gcs_assign.decide.PolicyLookup): level 1
-    solved exactly (factored, lumped; cached by model hash under `cache`), level 2 decided online by
-    multiagent rollout (policies.rollout), wrapped by policies.baselines.StationPolicy."""
-    import numpy as np
+    """The station's policy look-up (gcs_assign.decide.PolicyLookup) for a team of any size: the mission's
+    artifact from `cache` (solved there by policies.artifacts.solve_to_dir if absent), else from the
+    station's cache (gcs_assign.provision). Beyond the exact level 2 that is a team artifact: level 1 exact,
+    the central level by multiagent rollout (policies.artifacts.TeamPolicies)."""
+    from policies.artifacts import ArtifactError, load_policies, solve_to_dir
 
-    from policies.baselines import StationPolicy
-    from policies.rollout import RolloutPlanner, solve_level1
+    if cache is None:
+        from gcs_assign.provision import obtain_policies
 
+        return obtain_policies(mission)
     model = mission_model(mission)
-    path = None if cache is None else cache / f"level1-{model.hash[:16]}.npz"
-    if path is not None and path.exists():
-        arr = np.load(path)
-        prefs, h = arr["prefs"], arr["h_table"]
-    else:
-        lv = solve_level1(model)
-        prefs, h = lv.prefs, lv.h_table
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            np.savez(path, prefs=prefs, h_table=h)
-    return StationPolicy(RolloutPlanner(model, prefs, h), model)
+    target = cache / f"policies-{model.hash[:16]}"
+    try:
+        return load_policies(target, expect_hash=model.hash)
+    except ArtifactError:
+        solve_to_dir(model, target)
+        return load_policies(target, expect_hash=model.hash)
 
 
 def demo_team(vehicles: int, goals: int, out_dir: Path) -> tuple[Path, object]:

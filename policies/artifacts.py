@@ -39,6 +39,10 @@ MANIFEST = "manifest.json"
 MODEL_FILE = "model.json"
 MAX_SOLVE_ELEMENTS = 50_000_000  # reduced value tensor x actions: beyond this a model is refused
 MAX_ARTIFACT_STATES = 20_000_000  # per level: values (8 bytes) and policy are saved for every state
+MAX_TEAM_UAV_STATES = 64_000_000  # team artifacts keep one int8 preference per level-1 state (k = 5, q = 25: 21M)
+METHOD_EXACT = "exact value iteration"  # manifest["levels"]["central"]["method"]: the solved eq. 12 policy
+METHOD_ROLLOUT = "multiagent rollout"  # ... or decided online (policies.rollout, docs/teams.md)
+ROLLOUT_SETTINGS = {"base": "greedy", "horizon": 10, "samples": 8, "confidence": 1.0, "seed": 0}
 
 Progress = Callable[[str, int, float], None]
 
@@ -172,8 +176,22 @@ def check_writable(out: Path) -> None:
         raise ArtifactError(f"{out}: cannot write artifact: {exc.strerror or exc} ({probe_dir})") from None
 
 
+def central_method(model: Model) -> str:
+    """Which method decides a model's central level: the exact policy (eq. 12) when level 2 fits an artifact
+    (MAX_ARTIFACT_STATES), else multiagent rollout online on the exact level 1 (docs/teams.md)."""
+    return METHOD_EXACT if model.n_central_states <= MAX_ARTIFACT_STATES else METHOD_ROLLOUT
+
+
+def n_assignments(k: int, z: int) -> int:
+    """Number of level-2 decisions (eq. 20: distinct non-zero goals, idle included) without enumerating them."""
+    return sum(math.comb(z, m) * math.perm(k, m) for m in range(min(z, k) + 1))
+
+
 def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = None) -> dict[str, Any]:
-    """Solve both levels and write the artifact (bids, values, policies, model.json, manifest.json)."""
+    """Solve and write the artifact: both levels (bids, values, policies) when level 2 fits, else the team
+    artifact of solve_team_to_dir (central_method); model.json and manifest.json in both."""
+    if central_method(model) == METHOD_ROLLOUT:
+        return solve_team_to_dir(model, out_dir, progress)
     out = Path(out_dir)
     check_writable(out)
     t0 = time.perf_counter()
@@ -187,6 +205,78 @@ def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = 
         "central_policy.npy": sol["central"].policy,
         "central_actions.npy": acts,
     }
+    files = _write_arrays(out, model, arrays)
+    u, c = sol["uav"], sol["central"]
+    manifest = _manifest(model, t0, files)
+    manifest["levels"] = {
+        "uav": {
+            "states": u.states,
+            "actions": u.actions,
+            "iterations": u.iterations,
+            "residual": u.residual,
+            "seconds": round(u.seconds, 4),
+            "converged": u.converged,
+        },
+        "central": {
+            "method": METHOD_EXACT,
+            "states": c.states,
+            "actions": c.actions,
+            "x": c.actions - 1,
+            "iterations": c.iterations,
+            "residual": c.residual,
+            "seconds": round(c.seconds, 4),
+            "converged": c.converged,
+        },
+    }
+    _write_manifest(out, manifest)
+    return manifest
+
+
+def solve_team_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = None) -> dict[str, Any]:
+    """The team artifact, for teams whose level 2 does not fit: level 1 solved exactly (factored, lumped),
+    stored as every state's preference (eq. 18's best decision, int8) and eq. 21's H table; the central level
+    is decided online by multiagent rollout with the settings recorded in the manifest (ROLLOUT_SETTINGS)."""
+    from policies.rollout import solve_level1
+
+    out = Path(out_dir)
+    check_writable(out)
+    if model.n_uav_states > MAX_TEAM_UAV_STATES:
+        raise ModelError(
+            "uav level", model.n_uav_states, f"too many states for a team artifact (limit {MAX_TEAM_UAV_STATES:,})"
+        )
+    t0 = time.perf_counter()
+    cb = None if progress is None else (lambda it, r: progress("uav", it, r))
+    with blas_threads(1):
+        lv = solve_level1(model, progress=cb)
+    files = _write_arrays(out, model, {"uav_prefs.npy": lv.prefs, "central_h.npy": lv.h_table})
+    n_act = n_assignments(model.k, model.z)
+    manifest = _manifest(model, t0, files)
+    manifest["levels"] = {
+        "uav": {
+            "states": lv.states,
+            "lumped_states": lv.lumped_states,
+            "actions": model.k + 3,
+            "iterations": lv.iterations,
+            "residual": lv.residual,
+            "seconds": round(lv.seconds, 4),
+            "converged": bool(lv.residual < model.threshold),
+            "stored": "preferences (eq. 18, int8 per state) and eq. 21's H table; no bids",
+        },
+        "central": {
+            "method": METHOD_ROLLOUT,
+            "states": model.n_central_states,
+            "actions": n_act,
+            "x": n_act - 1,
+            **ROLLOUT_SETTINGS,
+            "guarantee": "cost improvement over the base policy (Bertsekas 2020), for the sampled Q-factors",
+        },
+    }
+    _write_manifest(out, manifest)
+    return manifest
+
+
+def _write_arrays(out: Path, model: Model, arrays: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """Save the arrays and model.json into `out` (any old manifest removed first); their file records."""
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / MANIFEST).unlink(missing_ok=True)  # an interrupted write leaves no valid manifest
@@ -205,8 +295,12 @@ def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = 
         files[MODEL_FILE] = {"sha256": _sha256(model_path), "bytes": model_path.stat().st_size}
     except OSError as exc:
         raise ArtifactError(f"{out}: cannot write artifact: {exc.strerror or exc}") from None
-    u, c = sol["uav"], sol["central"]
-    manifest = {
+    return files
+
+
+def _manifest(model: Model, t0: float, files: dict[str, Any]) -> dict[str, Any]:
+    """The manifest fields both artifact kinds share (levels are added by the caller)."""
+    return {
         "format": FORMAT,
         "model_hash": model.hash,
         "model_name": model.name,
@@ -219,39 +313,27 @@ def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = 
             "threshold": model.threshold,
             "total_seconds": round(time.perf_counter() - t0, 3),
         },
-        "levels": {
-            "uav": {
-                "states": u.states,
-                "actions": u.actions,
-                "iterations": u.iterations,
-                "residual": u.residual,
-                "seconds": round(u.seconds, 4),
-                "converged": u.converged,
-            },
-            "central": {
-                "states": c.states,
-                "actions": c.actions,
-                "x": c.actions - 1,
-                "iterations": c.iterations,
-                "residual": c.residual,
-                "seconds": round(c.seconds, 4),
-                "converged": c.converged,
-            },
-        },
         "files": files,
     }
+
+
+def _write_manifest(out: Path, manifest: dict[str, Any]) -> None:
+    """Write manifest.json last and atomically (a reader never sees a manifest before its files)."""
     tmp = out / (MANIFEST + ".tmp")
-    tmp.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, out / MANIFEST)
-    return manifest
+    try:
+        tmp.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, out / MANIFEST)
+    except OSError as exc:
+        raise ArtifactError(f"{out}: cannot write artifact: {exc.strerror or exc}") from None
 
 
 # ------------------------------------------------------------------------------------------- loading
 
 
-def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: bool = True) -> Policies:
+def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: bool = True) -> Policies | TeamPolicies:
     """Open an artifact: checks every file's size and sha256 (`verify`) and the model hash, then
-    memory-maps the arrays. Raises ArtifactError naming the offending file."""
+    memory-maps the arrays. Raises ArtifactError naming the offending file. A team artifact (central level
+    by multiagent rollout, manifest levels.central.method) loads as TeamPolicies."""
     d = Path(out_dir)
     mpath = d / MANIFEST
     if not d.is_dir():
@@ -290,6 +372,16 @@ def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: b
         )
     k = model.k
     n, big_n = model.n_uav_states, model.n_central_states
+    central = manifest.get("levels", {}).get("central", {}) if isinstance(manifest.get("levels"), dict) else {}
+    method = central.get("method", METHOD_EXACT) if isinstance(central, dict) else METHOD_EXACT
+    if method == METHOD_ROLLOUT:
+        for key, default in ROLLOUT_SETTINGS.items():
+            if type(central.get(key)) is not type(default):
+                raise ArtifactError(f"{mpath}: levels.central.{key}: missing or not a {type(default).__name__}")
+        team = {"uav_prefs.npy": ((n,), "|i1"), "central_h.npy": ((k + 1, 3**k, k + 1, 2 * 18), "<f8")}
+        return TeamPolicies(model, manifest, d, _load_arrays(d, files, team))
+    if method != METHOD_EXACT:
+        raise ArtifactError(f"{mpath}: levels.central.method {method!r} is not {METHOD_EXACT!r} or {METHOD_ROLLOUT!r}")
     n_act = len(assignments(k, model.z))
     expect = {
         "uav_values.npy": ((n,), "<f8"),
@@ -299,6 +391,11 @@ def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: b
         "central_policy.npy": ((big_n,), "|i1"),
         "central_actions.npy": ((n_act, model.z), "|i1"),
     }
+    return Policies(model, manifest, d, _load_arrays(d, files, expect))
+
+
+def _load_arrays(d: Path, files: Mapping[str, Any], expect: Mapping[str, tuple[tuple[int, ...], str]]) -> dict:
+    """Memory-map the expected arrays, each listed in the manifest and of its shape and dtype."""
     arrays = {}
     for name, (shape, dtype) in expect.items():
         if name not in files:
@@ -310,7 +407,7 @@ def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: b
         if arr.shape != shape or arr.dtype.str != dtype:
             raise ArtifactError(f"{d / name}: shape {arr.shape} {arr.dtype.str}, expected {shape} {dtype}")
         arrays[name] = arr
-    return Policies(model, manifest, d, arrays)
+    return arrays
 
 
 class Policies:
@@ -453,6 +550,79 @@ class Policies:
             avail.append(bool(u["available"]))
         chosen = self.central_assignment(goals, assignment, faults, prefs, avail)
         return {"uavs": out_uavs, "assignment": list(chosen)}
+
+
+class TeamPolicies:
+    """A loaded team artifact: level 1 as every state's preference and eq. 21's H table, the central level
+    decided online by multiagent rollout (policies.rollout) with the manifest's settings. It answers the
+    station's look-up (gcs_assign.decide.PolicyLookup) like Policies; it holds no bids."""
+
+    method = METHOD_ROLLOUT
+
+    def __init__(self, model: Model, manifest: dict[str, Any], path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+        self.model = model
+        self.manifest = manifest
+        self.path = path
+        self.prefs: np.ndarray = arrays["uav_prefs.npy"]
+        self.h_table: np.ndarray = arrays["central_h.npy"]
+        c = manifest["levels"]["central"]
+        self.settings = {key: c[key] for key in ROLLOUT_SETTINGS}
+        self._lookup: Any = None
+
+    def planner(self, name: str = "rollout") -> Any:
+        """A fresh policies.rollout.RolloutPlanner with the artifact's settings (a policies.simulate.BatchPolicy)."""
+        from policies.rollout import RolloutPlanner
+
+        s = self.settings
+        return RolloutPlanner(self.model, np.asarray(self.prefs), np.asarray(self.h_table), horizon=s["horizon"],
+                              samples=s["samples"], seed=s["seed"], name=name, confidence=s["confidence"])  # fmt: skip
+
+    def no_bids(self, what: str) -> ArtifactError:
+        """The one-line error for a use that needs the level-1 bids, which a team artifact does not store."""
+        return ArtifactError(
+            f"{self.path}: {what} needs the level-1 bids; this team artifact (z = {self.model.z}, central level "
+            f"by {METHOD_ROLLOUT}) stores preferences only"
+        )
+
+    def _station(self) -> Any:
+        if self._lookup is None:
+            from policies.baselines import StationPolicy
+
+            self._lookup = StationPolicy(self.planner(), self.model)
+        return self._lookup
+
+    def uav_values(
+        self, fault: int, range_flags: Sequence[int], goals: Sequence[int], location: int, commitment: int
+    ) -> np.ndarray:
+        """The planner's per-UAV values of one UAV state (PolicyLookup; StationPolicy remembers the round)."""
+        uav_state_index(self.model, fault, range_flags, goals, location, commitment)  # StateError on bad input
+        return self._station().uav_values(fault, range_flags, goals, location, commitment)
+
+    def preference(
+        self, values: Sequence[float] | np.ndarray, commitment: int, goals: Sequence[int] | None = None
+    ) -> int:
+        """The preference of the values uav_values just returned (PolicyLookup)."""
+        return int(self._station().preference(values, commitment, goals))
+
+    def central_assignment(
+        self,
+        goals: Sequence[int],
+        assignment: Sequence[int],
+        faults: Sequence[int],
+        preferences: Sequence[int],
+        available: Sequence[bool],
+        range_flags: Sequence[Sequence[int]] | None = None,
+    ) -> tuple[int, ...]:
+        """The multiagent rollout assignment of this round (after z uav_values calls; PolicyLookup)."""
+        check_assignment(self.model, list(assignment))
+        return tuple(self._station().central_assignment(goals, assignment, faults, preferences, available, range_flags))
+
+
+def require_bids(pol: Policies | TeamPolicies, what: str) -> Policies:
+    """`pol` if it holds level-1 bids (an exact artifact), else the team artifact's one-line ArtifactError."""
+    if isinstance(pol, TeamPolicies):
+        raise pol.no_bids(what)
+    return pol
 
 
 def _json_float(x: float) -> float:

@@ -280,7 +280,22 @@ class PlannerError(RuntimeError):
 
 def make_planner(name: str, pol: Policies) -> BatchPolicy:
     """The planner of `gcs-assign simulate --planner NAME`: exact (the solved MDP), greedy, Hungarian, or
-    rollout (`policies.rollout.RolloutPlanner(pol)`, which implements `policies.simulate.BatchPolicy`)."""
+    rollout (`policies.rollout.RolloutPlanner(pol)`, which implements `policies.simulate.BatchPolicy`). On a
+    team artifact (central level by multiagent rollout) rollout takes its stored settings and greedy is as
+    always; exact and hungarian need what it does not store and are refused in one line."""
+    from policies.artifacts import TeamPolicies
+
+    if isinstance(pol, TeamPolicies):
+        if name == "rollout":
+            return pol.planner()  # type: ignore[no-any-return]
+        if name == "greedy":
+            return Greedy(pol.model)
+        if name in ("exact", "hungarian"):
+            what = "the exact central policy" if name == "exact" else "the level-1 bids"
+            raise PlannerError(
+                f"planner {name!r} needs {what}; {pol.path} is a team artifact (z = {pol.model.z}, central level "
+                "by multiagent rollout): use --planner rollout or greedy"
+            )
     if name == "exact":
         return MdpPolicy(pol, "exact")  # the name is only a label: run_batch still shares its reference
     if name == "greedy":

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from policies.artifacts import load_policies
+from policies.artifacts import load_policies, require_bids
 from policies.central import build_central
 from policies.config import Model
 from policies.factored import FactoredMDP, explicit_matrices
@@ -84,7 +84,7 @@ def export_npz(model: Model, level: str, out: str | Path, policies_dir: str | Pa
         arrays[f"P{a}_indices"] = mat.indices
         arrays[f"P{a}_indptr"] = mat.indptr
     if policies_dir is not None:
-        pol = load_policies(policies_dir, expect_hash=model.hash)
+        pol = require_bids(load_policies(policies_dir, expect_hash=model.hash), "policy export --policies")
         if level == "uav":
             arrays["values"] = np.asarray(pol.uav_value, dtype=np.float64)
             arrays["policy"] = np.asarray(pol.uav_policy, dtype=np.int64)

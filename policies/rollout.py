@@ -74,13 +74,14 @@ class Level1:
     seconds: float
 
 
-def solve_level1(model: Model, chunk: int = 1 << 20) -> Level1:
+def solve_level1(model: Model, chunk: int = 1 << 20, progress: Callable[[int, float], None] | None = None) -> Level1:
     """Solve level 1 (eq. 10-11, factored and lumped) and derive every state's preference from the bids
-    (eq. 18) on the lumped MDP, without the dense (n, k+3) bid table (1.3 GB for k = 5, q = 25)."""
+    (eq. 18) on the lumped MDP, without the dense (n, k+3) bid table (1.3 GB for k = 5, q = 25);
+    `progress(iteration, residual)` after each sweep."""
     t0 = time.perf_counter()
     um = build_uav(model)
     solver = FactoredSolver(um.mdp)
-    res = solver.engine.solve()  # lumped iterates = the original's (policies.lumping)
+    res = solver.engine.solve(progress)  # lumped iterates = the original's (policies.lumping)
     eng = solver.engine
     lsizes = tuple(int(x) for x in eng.mdp.sizes)
     acts = range(len(um.decisions))

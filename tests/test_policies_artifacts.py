@@ -196,11 +196,22 @@ def test_cli_query(art: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.Ca
     assert "goals[1]" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
-def test_too_large_models_are_refused_before_solving(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_too_large_models_are_refused_before_solving(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import policies.artifacts as art
+
     f = tmp_path / "big.toml"
-    f.write_text('base = "paper"\nz = 3\n')  # 80,621,568 central states
+    f.write_text('base = "paper"\nz = 3\n')  # 80,621,568 central states: beyond the exact level 2
+    assert main(["solve", "--model", str(f), "--out", str(tmp_path / "t"), "--quiet"]) == 0
+    assert json.loads((tmp_path / "t" / "manifest.json").read_text())["levels"]["central"]["method"] == (
+        "multiagent rollout"
+    )  # a team artifact (tests/test_team_artifacts.py)
+    capsys.readouterr()
+    monkeypatch.setattr(art, "MAX_TEAM_UAV_STATES", 100_000)  # the paper's level 1 has 124,416 states
     assert main(["solve", "--model", str(f), "--out", str(tmp_path / "o")]) == 2
-    assert "80621568" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "124416" in err and "team artifact" in err
     assert not (tmp_path / "o").exists()
 
 

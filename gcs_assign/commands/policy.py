@@ -60,13 +60,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--json", action="store_true", help="print the trends as JSON")
 
 
-def load(policies_dir: Path | None) -> Any:
-    """The solved policies: `policies_dir`, else the cache of the default mission's model (solved if absent)."""
+def load(policies_dir: Path | None, what: str) -> Any:
+    """The solved policies with bids: `policies_dir`, else the cache of the default mission's model (solved if
+    absent); a team artifact (no bids) is a one-line error naming `what` needs them."""
     from gcs_assign.provision import ProvisionError, policies_or_cache
+    from policies.artifacts import ArtifactError, require_bids
 
     try:
-        return policies_or_cache(policies_dir)
-    except ProvisionError as exc:
+        return require_bids(policies_or_cache(policies_dir), what)
+    except (ProvisionError, ArtifactError) as exc:
         raise CommandError(str(exc)) from None
 
 
@@ -90,7 +92,7 @@ def _export(args: argparse.Namespace) -> int:
 def _query(args: argparse.Namespace) -> int:
     from policies.config import ModelError
 
-    pol = load(args.policies)
+    pol = load(args.policies, "policy query")
     text = sys.stdin.read()
     try:
         situation = json.loads(text)
@@ -107,7 +109,7 @@ def _query(args: argparse.Namespace) -> int:
 def _trends(args: argparse.Namespace) -> int:
     from policies.trends import format_trends, trends
 
-    pol = load(args.policies)
+    pol = load(args.policies, "policy trends")
     d = trends(pol)
     print(json.dumps(d) if args.json else format_trends(d))
     return 0

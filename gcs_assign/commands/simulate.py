@@ -180,22 +180,27 @@ def run_planner_report(args: argparse.Namespace) -> int:
         raise CommandError("give --case or --start random, not both")
     if args.plot is not None or args.most_likely:
         raise CommandError("--plot and --most-likely apply to one episode without --planner/--episodes")
-    name = args.planner or "exact"
-    try:
-        if name == "rollout":
-            import importlib.util
+    from policies.artifacts import TeamPolicies
 
-            if importlib.util.find_spec("policies.rollout") is None:
-                raise PlannerError("planner 'rollout' needs policies.rollout, which is not installed yet")
+    try:
         pol = load(args.policies, args.profile)
+        team = isinstance(pol, TeamPolicies)
+        name = args.planner or ("rollout" if team else "exact")  # what the artifact's central level is
         planner = make_planner(name, pol)
     except PlannerError as exc:
         raise CommandError(str(exc)) from None
     case = None if args.start == "random" else (args.case or 1)
     if case is not None and pol.model.z < 2:
         raise CommandError(f"model {pol.model.name} has {pol.model.z} UAV; the Table 3 cases need two or more")
-    out = run_planner(pol, planner, seed=args.seed, epochs=args.epochs, episodes=episodes, case=case,
-                      range_loss=args.range_loss)  # fmt: skip
+    if team:
+        from policies.teamsim import run_team_planner
+
+        if args.range_loss:
+            raise CommandError("--range-loss: not simulated for a team artifact (central level by multiagent rollout)")
+        out = run_team_planner(pol, planner, seed=args.seed, epochs=args.epochs, episodes=episodes, case=case)
+    else:
+        out = run_planner(pol, planner, seed=args.seed, epochs=args.epochs, episodes=episodes, case=case,
+                          range_loss=args.range_loss)  # fmt: skip
     out["planner"] = name
     if args.json:
         print(json.dumps(out))
@@ -218,6 +223,8 @@ def run(args: argparse.Namespace) -> int:
     pol = load(args.policies, args.profile)
     if pol.model.z < 2:
         raise CommandError(f"model {pol.model.name} has {pol.model.z} UAV; the Table 3 cases need two or more")
+    if getattr(pol, "method", None) == "multiagent rollout":  # a team artifact: the planner report serves it
+        return run_planner_report(args)
     from policies.simulate import simulate_case
 
     result = simulate_case(

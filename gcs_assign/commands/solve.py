@@ -8,10 +8,13 @@ import sys
 from pathlib import Path
 
 from gcs_assign.cli import CommandError
-from policies.artifacts import ArtifactError, check_writable, solve_to_dir
+from policies.artifacts import METHOD_EXACT, ROLLOUT_SETTINGS, ArtifactError, check_writable, solve_to_dir
 from policies.config import PRESETS, PROFILES, Model, ModelError, load_model, preset, with_profile
 
-DESCRIPTION = "Solve both MDP levels of a model offline and write the bids, central policy and manifest."
+DESCRIPTION = (
+    "Solve both MDP levels of a model offline and write the bids, central policy and manifest (a team whose "
+    "central level is too large: level 1 exactly, the central level decided online by multiagent rollout)."
+)
 PROGRESS_EVERY = 25
 
 
@@ -76,21 +79,32 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     lv = manifest["levels"]
     keys = ("states", "actions", "iterations", "residual", "seconds")
+    central = lv["central"]
+    exact = central["method"] == METHOD_EXACT
+    # the exact summary keeps its keys (other tools read it); a team's names its method and settings
+    c_keys = ("states", "actions", "x", *keys[2:]) if exact else ("method", "states", "actions", "x", *ROLLOUT_SETTINGS)
     summary = {
         "model_hash": manifest["model_hash"],
-        "levels": {
-            "uav": {k: lv["uav"][k] for k in keys},
-            "central": {k: lv["central"][k] for k in ("states", "actions", "x", "iterations", "residual", "seconds")},
-        },
+        "levels": {"uav": {k: lv["uav"][k] for k in keys}, "central": {k: central[k] for k in c_keys}},
     }
     if args.json:
         print(json.dumps(summary))
+        return 0
+    print(f"model {model.name} ({model.hash[:12]}) -> {args.out}")
+    d = lv["uav"]
+    print(
+        f"  {'uav':8s} {d['states']:>9,} states x {d['actions']:>2} actions: "
+        f"{d['iterations']} iterations, residual {d['residual']:.2e}, {d['seconds']:.2f} s"
+    )
+    if exact:
+        print(
+            f"  {'central':8s} {central['states']:>9,} states x {central['actions']:>2} actions: "
+            f"{central['iterations']} iterations, residual {central['residual']:.2e}, {central['seconds']:.2f} s"
+        )
     else:
-        print(f"model {model.name} ({model.hash[:12]}) -> {args.out}")
-        for name in ("uav", "central"):
-            d = lv[name]
-            print(
-                f"  {name:8s} {d['states']:>9,} states x {d['actions']:>2} actions: "
-                f"{d['iterations']} iterations, residual {d['residual']:.2e}, {d['seconds']:.2f} s"
-            )
+        print(
+            f"  {'central':8s} {central['states']:,} states, {central['actions']:,} assignments: too large to solve "
+            f"and store; decided online by {central['method']} (base {central['base']}, horizon "
+            f"{central['horizon']}, {central['samples']} samples; docs/teams.md)"
+        )
     return 0
