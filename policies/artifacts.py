@@ -19,13 +19,14 @@ from typing import Any
 import numpy as np
 
 from policies._blas import blas_threads
-from policies.central import build_central
-from policies.config import Model, ModelError, model_fault_class, model_from_dict
+from policies.central import build_central, fault_blocks
+from policies.config import N_FAULTS, Model, ModelError, model_fault_class, model_from_dict
 from policies.factored import expand
 from policies.solver import TIE_RTOL, FactoredSolver, greedy_from_q
 from policies.spaces import (
     StateError,
     assignments,
+    central_space,
     central_state_index,
     check_assignment,
     preference_names,
@@ -39,6 +40,8 @@ MANIFEST = "manifest.json"
 MODEL_FILE = "model.json"
 MAX_SOLVE_ELEMENTS = 50_000_000  # reduced value tensor x actions: beyond this a model is refused
 MAX_ARTIFACT_STATES = 20_000_000  # per level: values (8 bytes) and policy are saved for every state
+MAX_BLOCK_STATES = 1_000_000  # level 2 on fault blocks solved exactly up to this (z = 3, k = 3: 884,736, ~90 s CPU)
+PAPER_FAULT_BLOCKS = 4  # the paper's faults lump to {1}, {2,3,4}, {5..9}, {10..18} (policies.central.fault_blocks)
 MAX_TEAM_UAV_STATES = 64_000_000  # team artifacts keep one int8 preference per level-1 state (k = 5, q = 25: 21M)
 METHOD_EXACT = "exact value iteration"  # manifest["levels"]["central"]["method"]: the solved eq. 12 policy
 METHOD_ROLLOUT = "multiagent rollout"  # ... or decided online (policies.rollout, docs/teams.md)
@@ -64,6 +67,7 @@ class LevelSolution:
     values: np.ndarray
     policy: np.ndarray
     bids: np.ndarray | None = None
+    fault_digit: np.ndarray | None = None  # level 2 on fault blocks: the block of each fault index 1..18
 
 
 def _check_states(name: str, states: int) -> None:
@@ -109,18 +113,21 @@ def solve_uav(model: Model, progress: Callable[[int, float], None] | None = None
 
 
 def solve_central(
-    model: Model, bids: np.ndarray, progress: Callable[[int, float], None] | None = None
+    model: Model, bids: np.ndarray, progress: Callable[[int, float], None] | None = None, blocks: bool = False
 ) -> LevelSolution:
-    """Solve level 2 (eq. 10-11), built from the level-1 bids, and its optimal policy (eq. 12) for every state."""
+    """Solve level 2 (eq. 10-11), built from the level-1 bids, and its optimal policy (eq. 12) for every state;
+    with `blocks`, on fault blocks (policies.central.fault_blocks: the exact lumping of the 18 indices)."""
     t0 = time.perf_counter()
-    cm = build_central(model, bids)
+    fmap = fault_blocks(model, bids) if blocks else None
+    cm = build_central(model, bids, fmap)
     solver, res = _solve_level("central", cm.mdp, progress)
     seconds = time.perf_counter() - t0
     policy = expand(solver.greedy(res.values), solver.sizes).astype(np.int8)  # eq. 12
     values = expand(res.values, solver.sizes)
     return LevelSolution(
-        cm.mdp.n_states, len(cm.actions), res.iterations, res.residual, seconds, res.converged, values, policy
-    )
+        cm.mdp.n_states, len(cm.actions), res.iterations, res.residual, seconds, res.converged, values, policy,
+        fault_digit=None if fmap is None else np.asarray(cm.fault_digit, dtype=np.int8),
+    )  # fmt: skip
 
 
 def solve_model(model: Model, progress: Progress | None = None, parallel: bool = False) -> dict[str, LevelSolution]:
@@ -132,10 +139,23 @@ def solve_model(model: Model, progress: Progress | None = None, parallel: bool =
 
     del parallel
     _check_states("uav", model.n_uav_states)  # fail before any work
-    _check_states("central", model.n_central_states)
+    blocks = on_fault_blocks(model)
+    if blocks and block_states(model) > MAX_BLOCK_STATES:
+        _check_states("central", model.n_central_states)
     with blas_threads(1):
         uav = solve_uav(model, cb("uav"))
-        return {"uav": uav, "central": solve_central(model, uav.bids, cb("central"))}
+        return {"uav": uav, "central": solve_central(model, uav.bids, cb("central"), blocks=blocks)}
+
+
+def on_fault_blocks(model: Model) -> bool:
+    """Whether level 2 is solved on fault blocks: from 3 UAVs on (18 indices per UAV make its cost tensors too
+    large to build, docs/model.md section 4) or beyond MAX_ARTIFACT_STATES; the paper's two UAVs are not."""
+    return model.z >= 3 or model.n_central_states > MAX_ARTIFACT_STATES
+
+
+def block_states(model: Model, blocks: int = PAPER_FAULT_BLOCKS) -> int:
+    """Level-2 states on `blocks` fault blocks per UAV (eq. 19 with f a block): 3^k (k+1)^z (2B)^z."""
+    return 3**model.k * (model.k + 1) ** model.z * (2 * blocks) ** model.z
 
 
 def _sha256(path: Path) -> str:
@@ -178,8 +198,10 @@ def check_writable(out: Path) -> None:
 
 def central_method(model: Model) -> str:
     """Which method decides a model's central level: the exact policy (eq. 12) when level 2 fits an artifact
-    (MAX_ARTIFACT_STATES), else multiagent rollout online on the exact level 1 (docs/teams.md)."""
-    return METHOD_EXACT if model.n_central_states <= MAX_ARTIFACT_STATES else METHOD_ROLLOUT
+    (MAX_ARTIFACT_STATES states, or MAX_BLOCK_STATES on the paper's 4 fault blocks), else multiagent rollout
+    online on the exact level 1 (docs/teams.md)."""
+    fits = block_states(model) <= MAX_BLOCK_STATES if on_fault_blocks(model) else True
+    return METHOD_EXACT if fits else METHOD_ROLLOUT
 
 
 def n_assignments(k: int, z: int) -> int:
@@ -205,6 +227,8 @@ def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = 
         "central_policy.npy": sol["central"].policy,
         "central_actions.npy": acts,
     }
+    if sol["central"].fault_digit is not None:  # level 2 on fault blocks: its states are block states
+        arrays["central_fault_digit.npy"] = sol["central"].fault_digit
     files = _write_arrays(out, model, arrays)
     u, c = sol["uav"], sol["central"]
     manifest = _manifest(model, t0, files)
@@ -219,7 +243,7 @@ def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = 
         },
         "central": {
             "method": METHOD_EXACT,
-            "states": c.states,
+            "states": model.n_central_states,
             "actions": c.actions,
             "x": c.actions - 1,
             "iterations": c.iterations,
@@ -228,6 +252,9 @@ def solve_to_dir(model: Model, out_dir: str | Path, progress: Progress | None = 
             "converged": c.converged,
         },
     }
+    if c.fault_digit is not None:
+        manifest["levels"]["central"]["fault_blocks"] = int(c.fault_digit.max()) + 1
+        manifest["levels"]["central"]["solved_states"] = c.states
     _write_manifest(out, manifest)
     return manifest
 
@@ -383,6 +410,13 @@ def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: b
     if method != METHOD_EXACT:
         raise ArtifactError(f"{mpath}: levels.central.method {method!r} is not {METHOD_EXACT!r} or {METHOD_ROLLOUT!r}")
     n_act = len(assignments(k, model.z))
+    digit = None
+    if "central_fault_digit.npy" in files:  # level 2 solved on fault blocks
+        digit = _load_arrays(d, files, {"central_fault_digit.npy": ((N_FAULTS,), "|i1")})["central_fault_digit.npy"]
+        nf = int(digit.max()) + 1
+        if int(digit.min()) != 0 or sorted(set(digit.tolist())) != list(range(nf)):
+            raise ArtifactError(f"{d / 'central_fault_digit.npy'}: not a block numbering 0..B-1")
+        big_n = block_states(model, nf)
     expect = {
         "uav_values.npy": ((n,), "<f8"),
         "uav_bids.npy": ((n, k + 3), "<f8"),
@@ -391,7 +425,10 @@ def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: b
         "central_policy.npy": ((big_n,), "|i1"),
         "central_actions.npy": ((n_act, model.z), "|i1"),
     }
-    return Policies(model, manifest, d, _load_arrays(d, files, expect))
+    arrays = _load_arrays(d, files, expect)
+    if digit is not None:
+        arrays["central_fault_digit.npy"] = digit
+    return Policies(model, manifest, d, arrays)
 
 
 def _load_arrays(d: Path, files: Mapping[str, Any], expect: Mapping[str, tuple[tuple[int, ...], str]]) -> dict:
@@ -425,6 +462,12 @@ class Policies:
         self.actions: tuple[tuple[int, ...], ...] = tuple(
             tuple(int(x) for x in row) for row in arrays["central_actions.npy"]
         )
+        digit = arrays.get("central_fault_digit.npy")
+        # the per-UAV fault digit of the central states: the index itself, or its fault block (z >= 3)
+        self.fault_digit = np.arange(N_FAULTS) if digit is None else np.asarray(digit, dtype=np.int64)
+        self.n_fault_values = int(self.fault_digit.max()) + 1
+        self.blocked = digit is not None
+        self.method = METHOD_EXACT
         self.decision_names = uav_decisions(model)
         self.preference_names = preference_names(model)
 
@@ -487,6 +530,10 @@ class Policies:
         avail = [a and int(p) != k + 1 if isinstance(a, bool | np.bool_) else a
                  for a, p in zip(available, preferences, strict=False)]  # fmt: skip
         s = central_state_index(self.model, goals, assignment, [int(f) for f in faults], avail)
+        if self.blocked:  # the same digits with each fault index replaced by its block
+            vals = central_space(self.model).decode(s)
+            vals.update({f"f{i + 1}": int(self.fault_digit[int(f) - 1]) + 1 for i, f in enumerate(faults)})
+            s = int(central_space(self.model, self.n_fault_values).encode(vals))
         mu = self.actions[int(self.central_policy[s])]
         if range_flags is None:
             return mu

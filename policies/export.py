@@ -89,7 +89,8 @@ def export_npz(model: Model, level: str, out: str | Path, policies_dir: str | Pa
             arrays["values"] = np.asarray(pol.uav_value, dtype=np.float64)
             arrays["policy"] = np.asarray(pol.uav_policy, dtype=np.int64)
         else:
-            states = _central_blocks(model)[1]
+            # the export is on fault blocks; an artifact solved on them (z >= 3) is already in that space
+            states = slice(None) if pol.blocked else _central_blocks(model)[1]
             arrays["values"] = np.asarray(pol.central_value, dtype=np.float64)[states]
             arrays["policy"] = np.asarray(pol.central_policy, dtype=np.int64)[states]
     if level == "central":

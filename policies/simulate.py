@@ -44,7 +44,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from policies.artifacts import Policies, uav_tie_order
-from policies.config import Model
+from policies.config import N_FAULTS, Model
 from policies.solver import TIE_RTOL
 from policies.spaces import central_space, preference_names, uav_space
 from policies.uav import fault_classes, fault_matrix, priority_chain
@@ -205,7 +205,8 @@ class MdpPolicy:
         self._policy = np.asarray(pol.central_policy, dtype=np.int64)
         self._actions = np.array(pol.actions, dtype=np.int64)
         self._uspace = uav_space(self.model)
-        self._cspace = central_space(self.model)
+        self._cspace = central_space(self.model, getattr(pol, "n_fault_values", N_FAULTS))
+        self._fdigit = np.asarray(getattr(pol, "fault_digit", np.arange(N_FAULTS)), dtype=np.int64)
         self._fclass = fault_classes()
 
     def uav_index(
@@ -244,7 +245,7 @@ class MdpPolicy:
         avail = central_available(world, prefs, k)
         for i in range(z):
             vals[f"d{i + 1}"] = avail[:, i].astype(np.int64)
-            vals[f"f{i + 1}"] = fault[:, i]
+            vals[f"f{i + 1}"] = self._fdigit[fault[:, i] - 1] + 1  # the index, or its fault block (z >= 3)
         return np.asarray(self._cspace.encode(vals), dtype=np.int64).reshape(-1)
 
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -280,7 +281,7 @@ def central_q(pol: Policies, states: np.ndarray) -> np.ndarray:
     if _Q_CACHE.get("key") != key:
         from policies.central import build_central
 
-        cm = build_central(pol.model, np.asarray(pol.bids))
+        cm = build_central(pol.model, np.asarray(pol.bids), pol.fault_digit if getattr(pol, "blocked", False) else None)
         _Q_CACHE.clear()
         _Q_CACHE.update(key=key, cm=cm, cost=[cm.mdp.full_cost(a) for a in range(len(cm.actions))])
     cm, cost = _Q_CACHE["cm"], _Q_CACHE["cost"]
@@ -343,10 +344,15 @@ def central_h_table(model: Model, bids: np.ndarray) -> np.ndarray:
     if key not in _H_CACHE:
         from policies.central import build_central
 
-        cm = build_central(model, bids)
         k = model.k
         _H_CACHE.clear()
-        _H_CACHE[key] = np.stack([t.reshape(3**k, k + 1, -1) for t in cm.h_cost])
+        if model.z > 2:  # the central model of z >= 3 on 18 fault indices is too large to build: the same table
+            from policies.rollout import central_h  # without it (equal, tests/test_teams_rollout.py)
+
+            _H_CACHE[key] = central_h(model, lambda idx: b[idx])
+        else:
+            cm = build_central(model, bids)
+            _H_CACHE[key] = np.stack([t.reshape(3**k, k + 1, -1) for t in cm.h_cost])
     return _H_CACHE[key]
 
 

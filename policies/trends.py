@@ -268,7 +268,13 @@ def central_trends(pol: Policies) -> dict[str, Any]:
 
 
 def trends(pol: Policies) -> dict[str, Any]:
-    """Tables 4 and 5 of the paper derived from the solved policies (JSON-able dict)."""
+    """Tables 4 and 5 of the paper derived from the solved policies (JSON-able dict); ValueError for an
+    artifact whose level 2 is on fault blocks (Table 5 is read on the 18 fault indices)."""
+    if getattr(pol, "blocked", False):
+        raise ValueError(
+            f"policy trends: {pol.path}: level 2 is solved on fault blocks (z = {pol.model.z}); Tables 4 and 5 "
+            "are derived on the 18 fault indices of a two-UAV artifact"
+        )
     return {
         "model": pol.model.name,
         "model_hash": pol.model.hash,

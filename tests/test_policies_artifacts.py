@@ -202,7 +202,7 @@ def test_too_large_models_are_refused_before_solving(
     import policies.artifacts as art
 
     f = tmp_path / "big.toml"
-    f.write_text('base = "paper"\nz = 3\n')  # 80,621,568 central states: beyond the exact level 2
+    f.write_text('base = "paper"\nz = 4\n')  # 28,311,552 central states on fault blocks: beyond the exact level 2
     assert main(["solve", "--model", str(f), "--out", str(tmp_path / "t"), "--quiet"]) == 0
     assert json.loads((tmp_path / "t" / "manifest.json").read_text())["levels"]["central"]["method"] == (
         "multiagent rollout"

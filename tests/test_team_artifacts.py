@@ -16,16 +16,23 @@ from policies.artifacts import (
     METHOD_EXACT,
     METHOD_ROLLOUT,
     ArtifactError,
+    Policies,
     TeamPolicies,
+    block_states,
     central_method,
     load_policies,
     n_assignments,
     solve_to_dir,
     solve_uav,
 )
-from policies.config import preset
+from policies.central import build_central
+from policies.config import Model, preset
+from policies.factored import expand
+from policies.layout import grid_layout, layout_model
 from policies.rollout import central_h, preference_table
-from policies.spaces import assignments
+from policies.simulate import MdpPolicy, make_world
+from policies.solver import FactoredSolver
+from policies.spaces import assignments, central_space
 
 
 @pytest.fixture(scope="module")
@@ -41,15 +48,55 @@ def team(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 def test_method_is_exact_where_level_2_fits_and_rollout_beyond() -> None:
     assert central_method(preset("paper")) == METHOD_EXACT
-    assert central_method(load_mission_model_for(3)) == METHOD_ROLLOUT  # 3 UAVs, 3 goals: 80,621,568 states
+    assert central_method(grid_model(3, 3)) == METHOD_EXACT  # 80,621,568 states, 884,736 on fault blocks
+    assert block_states(grid_model(3, 3)) == 884_736
+    assert central_method(grid_model(4, 2)) == METHOD_ROLLOUT  # 2,985,984 on fault blocks
+    assert central_method(grid_model(3, 4)) == METHOD_ROLLOUT
     for k, z in ((3, 2), (2, 4), (1, 3)):
         assert n_assignments(k, z) == len(assignments(k, z))
 
 
-def load_mission_model_for(z: int) -> object:
-    from policies.layout import grid_layout, layout_model
+def grid_model(z: int, k: int, rows: int = 2, cols: int = 4) -> Model:
+    """The model of a generated grid layout (policies.layout)."""
+    return layout_model(grid_layout(z, k, rows, cols))
 
-    return layout_model(grid_layout(z, 3, 2, 4))
+
+def test_three_uavs_are_solved_exactly_on_fault_blocks(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Level 2 of 3 UAVs on fault blocks (the artifact) decides as level 2 on the 18 indices solved here."""
+    model = grid_model(3, 1, 2, 2)  # 1,119,744 states on indices: small enough to solve both ways
+    manifest = solve_to_dir(model, tmp_path / "art")
+    c = manifest["levels"]["central"]
+    assert c["method"] == METHOD_EXACT and c["fault_blocks"] == 4 and c["solved_states"] == block_states(model)
+    assert c["states"] == model.n_central_states
+    pol = load_policies(tmp_path / "art")
+    assert isinstance(pol, Policies) and pol.blocked and pol.central_policy.shape == (block_states(model),)
+    cm = build_central(model, np.asarray(pol.bids))  # on the 18 fault indices
+    solver = FactoredSolver(cm.mdp)
+    full = expand(solver.greedy(solver.solve().values), solver.sizes).reshape(-1)
+    space = central_space(model)
+    rng = np.random.default_rng(3)
+    picked = []
+    for s in rng.integers(0, space.size, 4000):
+        d = space.decode(int(s))
+        a = [d[f"a{i + 1}"] for i in range(3)]
+        if len([x for x in a if x]) != len({x for x in a if x}):
+            continue
+        f = [d[f"f{i + 1}"] for i in range(3)]
+        avail = [bool(d[f"d{i + 1}"]) for i in range(3)]
+        assert pol.central_assignment([d["g1"]], a, f, [0] * 3, avail) == cm.actions[full[s]], d
+        picked.append((int(s), d, a, f, avail))
+    assert len(picked) > 1000
+    # the simulator's MDP policy (vectorised indices) reads the same blocks
+    w = make_world(model, [0], [1] * 3, [[1]] * 3, n=len(picked))
+    for r, (_, d, a, f, avail) in enumerate(picked):
+        w.goals[r], w.assignment[r], w.fault[r], w.available[r] = [d["g1"]], a, f, avail
+    mdp = MdpPolicy(pol, feasibility=False)
+    prefs = np.zeros((len(picked), 3), dtype=np.int64)
+    mu = mdp.assign(w, prefs, np.zeros((len(picked), 3, 4)))
+    expect = np.array([cm.actions[full[s]] for s, *_ in picked])
+    assert np.array_equal(mu, expect)
+    assert main(["policy", "trends", "--policies", str(tmp_path / "art")]) == 2
+    assert "fault blocks" in capsys.readouterr().err
 
 
 def test_exact_artifact_records_its_method(tmp_path: Path) -> None:

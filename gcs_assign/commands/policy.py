@@ -110,7 +110,10 @@ def _trends(args: argparse.Namespace) -> int:
     from policies.trends import format_trends, trends
 
     pol = load(args.policies, "policy trends")
-    d = trends(pol)
+    try:
+        d = trends(pol)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
     print(json.dumps(d) if args.json else format_trends(d))
     return 0
 
