@@ -81,7 +81,11 @@ def obtain_policies(
             return pol
         except ArtifactError as exc:
             say(f"policies: cache entry unusable ({exc}); solving again")
-    say(f"policies: solving model {model.hash[:12]} (both levels) into {target}")
+    from policies.artifacts import METHOD_EXACT, central_method
+
+    exact = central_method(model) == METHOD_EXACT
+    levels = "both levels" if exact else "level 1; the central level by multiagent rollout"
+    say(f"policies: solving model {model.hash[:12]} ({levels}) into {target}")
     tmp = target.with_name(target.name + f".tmp{os.getpid()}")
     solve_to_dir(model, tmp, progress=progress)
     tmp.parent.mkdir(parents=True, exist_ok=True)
