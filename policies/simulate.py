@@ -793,8 +793,6 @@ def run_planner(
     """`gcs-assign simulate --planner` (issue 14): M episodes (seeds seed..seed+M-1, the same random numbers
     for every planner), one decision at a time so each is timed; eq. 21 discounted cost per episode with
     its mean and t-quantile 95 % half-width; decision p50/p99 in ms; the first episode's epochs."""
-    from scipy import stats
-
     seeds = np.arange(seed, seed + episodes)
     timed = TimedPlanner(planner)
     dyn = Dynamics.of(pol.model, range_loss, pol.bids)
@@ -805,14 +803,19 @@ def run_planner(
         costs.append(float(tr.discounted_cost()[0]))
         if e == 0:
             first = trace_epochs(pol.model, tr)
-    c = np.array(costs)
-    half = None
-    if len(c) > 1:
-        half = float(stats.t.ppf(0.975, len(c) - 1) * c.std(ddof=1) / math.sqrt(len(c)))
-    ms = np.array(timed.decision_s) * 1000.0
+    return planner_report(planner.name, costs, np.array(timed.decision_s) * 1000.0, first)
+
+
+def planner_report(name: str, costs: Sequence[float], ms: np.ndarray, first: Any) -> dict[str, Any]:
+    """The `simulate --planner --json` report: episodes, mean eq. 21 cost with its t-quantile 95 % half-width
+    (None for one episode), decision p50/p99 in ms, the first episode's epochs."""
+    from scipy import stats
+
+    c = np.asarray(costs, dtype=np.float64)
+    half = float(stats.t.ppf(0.975, len(c) - 1) * c.std(ddof=1) / math.sqrt(len(c))) if len(c) > 1 else None
     return {
-        "planner": planner.name,
-        "episodes": int(episodes),
+        "planner": name,
+        "episodes": len(c),
         "cost_mean": float(c.mean()),
         "cost_ci95": half,
         "decision_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99))},

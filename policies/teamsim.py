@@ -8,7 +8,6 @@ tests/test_teams_rollout.py), so a report here is the one policies.simulate.run_
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -16,7 +15,15 @@ import numpy as np
 
 from policies.artifacts import TeamPolicies
 from policies.rollout import FastModel, _State
-from policies.simulate import BatchPolicy, World, case_world, decide_batch, episode_uniforms, random_world
+from policies.simulate import (
+    BatchPolicy,
+    World,
+    case_world,
+    decide_batch,
+    episode_uniforms,
+    planner_report,
+    random_world,
+)
 from policies.spaces import preference_names
 
 
@@ -36,8 +43,6 @@ def run_team_planner(
 ) -> dict[str, Any]:
     """M episodes (seeds seed..seed+M-1; the start of policies.simulate.random_world, or a Table 3 case),
     one decision at a time and each timed in CPU time; the report of policies.simulate.run_planner."""
-    from scipy import stats
-
     model = pol.model
     fast = team_fast_model(pol)
     names = preference_names(model)
@@ -69,14 +74,4 @@ def run_team_planner(
         costs.append(total)
         if e == 0:
             first = trace
-    c = np.array(costs)
-    half = float(stats.t.ppf(0.975, len(c) - 1) * c.std(ddof=1) / math.sqrt(len(c))) if len(c) > 1 else None
-    m = np.array(ms)
-    return {
-        "planner": planner.name,
-        "episodes": int(episodes),
-        "cost_mean": float(c.mean()),
-        "cost_ci95": half,
-        "decision_ms": {"p50": float(np.percentile(m, 50)), "p99": float(np.percentile(m, 99))},
-        "epochs": first,
-    }
+    return planner_report(planner.name, costs, np.array(ms), first)
