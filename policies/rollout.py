@@ -359,6 +359,7 @@ class RolloutPlanner:
         seed: int = 0,
         name: str = "rollout",
         confidence: float = 1.0,
+        speculate: bool = True,
     ) -> None:
         """`RolloutPlanner(pol)` for a loaded artifact (policy13's planner interface), or
         `RolloutPlanner(model, pref_table, h_table)` from solve_level1 (no dense bids needed)."""
@@ -382,6 +383,8 @@ class RolloutPlanner:
         self.rng = np.random.default_rng(seed)
         self.confidence = float(confidence)
         self.gamma = model.gamma
+        self.speculate = bool(speculate)
+        self.rounds = 0  # simulation rounds of the last speculative assign
 
     def uav_preferences(
         self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
@@ -427,12 +430,27 @@ class RolloutPlanner:
 
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
         """Multiagent rollout assignment (N, z) for every situation of the batch (module docstring)."""
-        f, k, z = self.fast, self.model.k, self.model.z
         s = _State.of(world)
-        n = s.goals.shape[0]
         prefs = np.asarray(prefs, dtype=np.int64)
-        m, h = self.samples, self.horizon
-        u = self.rng.random((n, m, h, f.n_uniforms))
+        u = self.rng.random((s.goals.shape[0], self.samples, self.horizon, self.fast.n_uniforms))
+        if self.speculate:
+            return self._assign_speculative(s, prefs, u)
+        return self._assign_plain(s, prefs, u)
+
+    def _score(self, q: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Confidence score (rows, c) of candidates' sampled Q (rows, c, m) against the base's qb (rows, m),
+        and the base's tolerance (rows,): deviate only where score < -tolerance."""
+        d = q - qb[:, None, :]  # paired differences (common random numbers)
+        score = d.mean(axis=2)
+        if self.samples > 1 and self.confidence > 0:
+            score = score + self.confidence * d.std(axis=2, ddof=1) / math.sqrt(self.samples)
+        return score, 1e-9 * (1.0 + np.abs(qb.mean(axis=1)))
+
+    def _assign_plain(self, s: _State, prefs: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The reference implementation: one UAV at a time, one batched simulation per UAV."""
+        f, k, z = self.fast, self.model.k, self.model.z
+        n = s.goals.shape[0]
+        m = self.samples
         chosen = np.full((n, z), -1, dtype=np.int64)
         goal_open = np.concatenate([np.ones((n, 1), dtype=bool), s.goals > 0], axis=1)  # (n, k+1), 0 = no task
         all_rows = np.arange(n)
@@ -458,20 +476,87 @@ class RolloutPlanner:
             fixed = np.repeat(chosen[active][:, None, :], c, axis=1)  # (na, c, z)
             fixed[:, :, i] = cols[None, :]
             fixed = np.repeat(fixed, m, axis=1).reshape(na * c * m, z)
-            ua = np.broadcast_to(u[active][:, None], (na, c, m, h, f.n_uniforms)).reshape(na * c * m, h, -1)
+            ua = np.broadcast_to(u[active][:, None], (na, c, m, *u.shape[2:])).reshape(na * c * m, *u.shape[2:])
             q = self._q(sub, np.repeat(prefs[active], c * m, axis=0), fixed, ua).reshape(na, c, m)
             ra = np.arange(na)
             qb = q[ra, np.searchsorted(cols, base_i[active])]  # (na, m): the base choice, same samples
-            d = q - qb[:, None, :]  # paired differences (common random numbers)
-            mean = d.mean(axis=2)
-            if m > 1 and self.confidence > 0:
-                se = d.std(axis=2, ddof=1) / math.sqrt(m)
-                score = mean + self.confidence * se  # deviate only where the gain is clear of the noise
-            else:
-                score = mean
+            score, tol = self._score(q, qb)
             score = np.where(valid[active][:, cols], score, np.inf)
             best = np.argmin(score, axis=1)
             # keep the base choice unless a candidate is better (the cost-improvement argument)
-            better = score[ra, best] < -1e-9 * (1.0 + np.abs(qb.mean(axis=1)))
+            better = score[ra, best] < -tol
             chosen[active, i] = np.where(better, cols[best], base_i[active])
+        return chosen
+
+    def _assign_speculative(self, s: _State, prefs: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The same decisions as `_assign_plain`, with fewer, larger simulations: every remaining UAV's
+        candidates are simulated in one batch on the assumption that the UAVs before it keep their base
+        choices (the greedy completion g of the decided prefix, consistent). Where UAV j deviates, the
+        stages after j are discarded and re-simulated with the new prefix; all base candidates of a round
+        share one joint first assignment (g), so it is simulated once."""
+        f, k, z = self.fast, self.model.k, self.model.z
+        n = s.goals.shape[0]
+        m = self.samples
+        chosen = np.full((n, z), -1, dtype=np.int64)
+        start = np.zeros(n, dtype=np.int64)  # each row's first undecided UAV
+        goal_open = np.concatenate([np.ones((n, 1), dtype=bool), s.goals > 0], axis=1)  # (n, k+1)
+        keys0 = f.greedy_keys(s)
+        stage = np.arange(z)
+        pending = np.arange(n)
+        self.rounds = 0
+        while len(pending):
+            npd = len(pending)
+            sp = s.take(pending)
+            g = f.greedy_assign(sp, keys0[pending], chosen[pending])  # (npd, z): base choices, consistent
+            onehot = np.zeros((npd, z, k + 1), dtype=bool)
+            np.put_along_axis(onehot, g[:, :, None], True, axis=2)
+            onehot[:, :, 0] = False
+            taken = (np.cumsum(onehot, axis=1) - onehot) > 0  # goals taken by the UAVs before each one
+            valid = goal_open[pending][:, None, :] & ~taken & sp.available[:, :, None]
+            valid[:, :, 0] = True
+            np.put_along_axis(valid, g[:, :, None], True, axis=2)
+            live = stage[None, :] >= start[pending][:, None]
+            multi = live & (valid.sum(axis=2) > 1)  # (npd, z): stages with a choice to make
+            cand = valid & multi[:, :, None]
+            np.put_along_axis(cand, g[:, :, None], False, axis=2)  # the base: one shared path per row
+            tr, tj, tv = np.nonzero(cand)  # candidate triples (row, stage, choice), stage and choice ascending
+            has = multi.any(axis=1)
+            br = np.flatnonzero(has)  # rows with a base path
+            if len(br) == 0:
+                chosen[pending] = g
+                break
+            self.rounds += 1
+            fixed_c = g[tr].copy()
+            fixed_c[stage[None, :] > tj[:, None]] = -1
+            fixed_c[np.arange(len(tr)), tj] = tv
+            rows = np.concatenate([br, tr])  # base paths first
+            fixed = np.repeat(np.concatenate([g[br], fixed_c]), m, axis=0)
+            nt = len(rows)
+            sub = sp.take(rows).repeat(m)
+            ua = u[pending[rows]].reshape(nt * m, *u.shape[2:])
+            q = self._q(sub, np.repeat(prefs[pending[rows]], m, axis=0), fixed, ua).reshape(nt, m)
+            qb_row = np.zeros((npd, m))
+            qb_row[br] = q[: len(br)]
+            qc = q[len(br) :]
+            # per (row, stage) pair: the candidates' scores padded to k+1 choices, the base at 0 difference
+            pr, pj = np.nonzero(multi)
+            pair = np.full((npd, z), -1, dtype=np.int64)
+            pair[pr, pj] = np.arange(len(pr))
+            qmat = np.broadcast_to(qb_row[pr][:, None, :], (len(pr), k + 1, m)).copy()
+            qmat[pair[tr, tj], tv] = qc
+            score, tol = self._score(qmat, qb_row[pr])
+            score = np.where(valid[pr, pj], score, np.inf)
+            best = np.argmin(score, axis=1)
+            decided = np.where(score[np.arange(len(pr)), best] < -tol, best, g[pr, pj])
+            dev = np.zeros((npd, z), dtype=bool)
+            dev[pr, pj] = decided != g[pr, pj]
+            any_dev = dev.any(axis=1)
+            first = np.where(any_dev, np.argmax(dev, axis=1), z)
+            keep = stage[None, :] < first[:, None]
+            cp = np.where(keep, g, chosen[pending])
+            hit = np.flatnonzero(any_dev)
+            cp[hit, first[hit]] = decided[pair[hit, first[hit]]]
+            chosen[pending] = cp
+            start[pending] = first + 1
+            pending = pending[any_dev & (first + 1 < z)]
         return chosen
