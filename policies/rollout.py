@@ -144,6 +144,15 @@ def _cumulative(p: np.ndarray) -> np.ndarray:
     return cum
 
 
+def _fault_lut(cum: np.ndarray, bins: int = 1024) -> tuple[np.ndarray, int]:
+    """Inverse-CDF lookup of `(u >= cum[f]).sum()` by u's bin of width 1/bins (a power of 2, so the bin
+    of u is exact): the count where it is constant on the bin, -1 where a breakpoint falls inside."""
+    edges = np.arange(bins + 1) / bins
+    lo = (cum[:, None, :] <= edges[None, :-1, None]).sum(axis=2)  # the count at the bin's left edge
+    hi = (cum[:, None, :] < edges[None, 1:, None]).sum(axis=2)  # the count just below its right edge
+    return np.where(lo == hi, lo, -1).reshape(-1), bins
+
+
 @dataclass
 class _State:
     """A batch of situations as arrays (rows, ...): the fields of policies.simulate.World."""
@@ -229,6 +238,17 @@ class FastModel:
         self.return_prob = float(model.central.return_prob)
         self._uavs = np.arange(z)[None, :]
         self._row_cache: dict[int, np.ndarray] = {}
+        # fast paths of the simulation (the same values, fewer and smaller numpy operations)
+        q = model.q
+        self.key_loc_flat = np.ascontiguousarray(self.key_loc.reshape(z * q, k))  # [i q + l - 1, j]
+        self._uav_q = (np.arange(z) * q - 1)[None, :]
+        self.charge_table = self.pref_table == k + 1  # the reference preference is charge (eq. 21's away)
+        self.h_flat = np.ascontiguousarray(self.h).reshape(-1)
+        self.h_strides = (3**k * (k + 1) * 2 * N_FAULTS, (k + 1) * 2 * N_FAULTS, 2 * N_FAULTS)
+        self.goal_cost_flat = self.goal_cost.reshape(-1)
+        self._goal_off = (np.arange(k) * 3)[None, :]
+        self.fault_lut, self.lut_bins = _fault_lut(self.fault_cum)
+        self.achieve_f = self.achieve.astype(np.float64)
 
     # ------------------------------------------------------------------ policies
 
@@ -287,6 +307,72 @@ class FastModel:
             c3[r, i, :] = -1
             c3[r, :, j] = -1
         return mu
+
+    # ------------------------------------------------------------------ fast paths (the same values)
+
+    def fast_keys(self, s: _State) -> np.ndarray:
+        """greedy_keys (equal values) by one row gather."""
+        return np.take(self.key_loc_flat, self._uav_q + s.location, axis=0) + (s.goals * self.key_g)[:, None, :]
+
+    def leave_prefs(self, s: _State) -> np.ndarray:
+        """What of greedy_prefs `step` reads: serv (k) if faulty, charge (k + 1) if goals are open but none
+        in reach, else k + 2 (stays: a goal or none, which step does not distinguish)."""
+        k = self.k
+        open_ = s.goals > 0
+        reach = (open_[:, None, :] & (s.ranges > 0)).any(axis=2)
+        pref = np.where(open_.any(axis=1)[:, None] & ~reach, k + 1, k + 2)
+        return np.where(s.fault > 1, k, pref)
+
+    def fast_cost(self, s: _State, mu: np.ndarray) -> np.ndarray:
+        """cost(s, mu, ref_prefs(s)) (equal values) with the charge table and flat indices."""
+        idx = (
+            (s.fault - 1) * self.s_f
+            + s.ranges @ self.s_r
+            + (s.goals @ self.s_g)[:, None]
+            + (s.location - 1) * self.s_l
+            + s.commitment * self.s_c
+        )
+        away = self.charge_table[idx]
+        jg = self.goal_cost_flat[self._goal_off + s.goals].sum(axis=1)
+        a, b, c = self.h_strides
+        hidx = mu * a + ((s.goals @ self.g_strides) * b)[:, None] + s.assignment * c + s.fault - 1
+        hidx += (s.available & ~away) * N_FAULTS
+        return jg + self.h_flat[hidx].sum(axis=1)
+
+    def fast_step(self, s: _State, prefs: np.ndarray, mu: np.ndarray, u: np.ndarray) -> _State:
+        """step (equal outcomes) with flat indices and the fault transition by lookup (fast_lut)."""
+        k, z = self.k, self.z
+        g, avail = s.goals, s.available
+        flying = avail & (mu > 0)
+        leaving = avail & (mu == 0) & ((prefs == k) | (prefs == k + 1))
+        j = np.maximum(mu - 1, 0)  # (N, z)
+        g_j = np.take_along_axis(g, j, axis=1)
+        r_j = np.take_along_axis(s.ranges, j[:, :, None], axis=2)[:, :, 0]
+        p = np.where(flying & (g_j > 0) & (r_j > 0), self.achieve_f[s.fault - 1] * r_j, 0.0)
+        ach_p = np.zeros((g.shape[0], k + 1))
+        np.put_along_axis(ach_p, mu, p, axis=1)  # distinct goals: no two flying UAVs write the same goal
+        achieved = u[:, 3 * z : 3 * z + k] < ach_p[:, 1:]
+        uc = u[:, 3 * z + k : 3 * z + 2 * k]
+        chained = (uc >= self.chain_c0[g]).astype(np.int64) + (uc >= self.chain_c1[g])
+        new_g = np.where(achieved, 0, chained)
+        evolve = avail & ~leaving
+        uf = u[:, 0 : 3 * z : 3]
+        nf = self.fault_lut[(s.fault - 1) * self.lut_bins + (uf * self.lut_bins).astype(np.int64)]
+        amb = nf < 0
+        if amb.any():
+            r, i = np.nonzero(amb)
+            nf[r, i] = (uf[r, i, None] >= self.fault_cum[s.fault[r, i] - 1]).sum(axis=1)
+        fault = np.where(evolve, nf + 1, s.fault)
+        location = np.where(flying, self.goal_region[j], np.where(leaving, self.model.base_region, s.location))
+        commitment = np.where(flying & (g_j > 0) & (np.take_along_axis(new_g, j, axis=1) > 0), mu, 0)
+        back = ~avail & (u[:, 1 : 3 * z : 3] < self.return_prob)
+        fault = np.where(back & (s.away == k), 1, fault)
+        ranges = s.ranges
+        recharged = back & (s.away == k + 1)
+        if recharged.any():
+            ranges = np.where(recharged[:, :, None], 1, ranges)
+        away = np.where(leaving, prefs, np.where(back, k + 2, s.away))
+        return _State(new_g, fault, ranges, location, commitment, evolve | back, away, mu)
 
     # ------------------------------------------------------------------ model
 
@@ -414,18 +500,17 @@ class RolloutPlanner:
         the base policy for H - 1 epochs; u (rows, H, m) are the rows' uniforms."""
         f = self.fast
         s = s0
-        mu = f.greedy_assign(s, f.greedy_keys(s), fixed)
-        total = f.cost(s, mu, f.ref_prefs(s))
-        s = f.step(s, prefs0, mu, u[:, 0])
+        mu = f.greedy_assign(s, f.fast_keys(s), fixed)
+        total = f.fast_cost(s, mu)
+        s = f.fast_step(s, prefs0, mu, u[:, 0])
         disc = 1.0
         for t in range(1, self.horizon):
             disc *= self.gamma
-            keys = f.greedy_keys(s)
-            prefs = np.where(s.available, f.greedy_prefs(s, keys), s.away)
-            mu = f.greedy_assign(s, keys)
-            total = total + disc * f.cost(s, mu, f.ref_prefs(s))
+            mu = f.greedy_assign(s, f.fast_keys(s))
+            total = total + disc * f.fast_cost(s, mu)
             if t + 1 < self.horizon:
-                s = f.step(s, prefs, mu, u[:, t])
+                # step reads only who leaves for service or charging from the preferences (leave_prefs)
+                s = f.fast_step(s, f.leave_prefs(s), mu, u[:, t])
         return total
 
     def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
