@@ -431,7 +431,10 @@ class RolloutPlanner:
     assignment and the cost-improvement argument applies to greedy itself. `horizon` H and `samples` M
     set the Q-factor estimate; `seed` the planner's own random numbers (independent of the world's).
     `confidence` c: a UAV leaves its base choice only for a candidate whose paired mean Q difference
-    plus c standard errors is below 0 (c = 0: the plain sampled argmin)."""
+    plus c standard errors is below 0 (c = 0: the plain sampled argmin). `speculate` (default) simulates all
+    remaining UAVs' candidates per round (the same decisions as the one-UAV-at-a-time loop, fewer numpy
+    calls); `budget` (CPU seconds per assign call, default None: off) is a backstop: once spent, no new
+    round starts and the undecided UAVs keep their base choices; `budget_hits` counts the calls it cut."""
 
     method = "multiagent rollout (Bertsekas), base policy greedy"
 
@@ -446,6 +449,7 @@ class RolloutPlanner:
         name: str = "rollout",
         confidence: float = 1.0,
         speculate: bool = True,
+        budget: float | None = None,
     ) -> None:
         """`RolloutPlanner(pol)` for a loaded artifact (policy13's planner interface), or
         `RolloutPlanner(model, pref_table, h_table)` from solve_level1 (no dense bids needed)."""
@@ -470,7 +474,9 @@ class RolloutPlanner:
         self.confidence = float(confidence)
         self.gamma = model.gamma
         self.speculate = bool(speculate)
-        self.rounds = 0  # simulation rounds of the last speculative assign
+        self.budget = None if budget is None else float(budget)  # CPU seconds per assign call (backstop)
+        self.rounds = 0  # simulation rounds of the last assign
+        self.budget_hits = 0  # assign calls (all batches so far) cut short by the budget
 
     def uav_preferences(
         self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
@@ -540,7 +546,13 @@ class RolloutPlanner:
         goal_open = np.concatenate([np.ones((n, 1), dtype=bool), s.goals > 0], axis=1)  # (n, k+1), 0 = no task
         all_rows = np.arange(n)
         keys0 = f.greedy_keys(s)
+        t0 = time.process_time()
+        self.rounds = 0
         for i in range(z):
+            if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget:
+                chosen = f.greedy_assign(s, keys0, chosen)  # the rest keep their base choices
+                self.budget_hits += 1
+                break
             # the greedy completion of the prefix gives UAV i's base choice (consistent completion)
             base_i = f.greedy_assign(s, keys0, chosen)[:, i]
             taken = np.zeros((n, k + 1), dtype=bool)
@@ -556,6 +568,7 @@ class RolloutPlanner:
             if len(active) == 0:
                 continue
             cols = np.flatnonzero(valid[active].any(axis=0))
+            self.rounds += 1
             na, c = len(active), len(cols)
             sub = s.take(active).repeat(c * m)
             fixed = np.repeat(chosen[active][:, None, :], c, axis=1)  # (na, c, z)
@@ -578,7 +591,8 @@ class RolloutPlanner:
         candidates are simulated in one batch on the assumption that the UAVs before it keep their base
         choices (the greedy completion g of the decided prefix, consistent). Where UAV j deviates, the
         stages after j are discarded and re-simulated with the new prefix; all base candidates of a round
-        share one joint first assignment (g), so it is simulated once."""
+        share one joint first assignment (g), so it is simulated once. With a `budget`, no new round starts
+        after that much CPU time: the undecided UAVs keep their base choices (the cost improvement holds)."""
         f, k, z = self.fast, self.model.k, self.model.z
         n = s.goals.shape[0]
         m = self.samples
@@ -589,10 +603,15 @@ class RolloutPlanner:
         stage = np.arange(z)
         pending = np.arange(n)
         self.rounds = 0
+        t0 = time.process_time()
         while len(pending):
             npd = len(pending)
             sp = s.take(pending)
             g = f.greedy_assign(sp, keys0[pending], chosen[pending])  # (npd, z): base choices, consistent
+            if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget:
+                chosen[pending] = g  # backstop: the undecided UAVs keep their base choices
+                self.budget_hits += 1
+                break
             onehot = np.zeros((npd, z, k + 1), dtype=bool)
             np.put_along_axis(onehot, g[:, :, None], True, axis=2)
             onehot[:, :, 0] = False

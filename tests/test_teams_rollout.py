@@ -151,3 +151,61 @@ def test_layout_model_for_ten_uavs() -> None:
     model = layout_model(grid_layout(10, 5, 5, 5))
     assert (model.z, model.k, model.q) == (10, 5, 25)
     assert len(model.central.zeta) == 5
+
+
+@pytest.mark.parametrize("z", [3, 7])
+def test_fast_paths_are_the_plain_model(z: int) -> None:
+    """The simulated epoch's fast paths (keys, cost, step, leave-only preferences) give the same values."""
+    model = layout_model(grid_layout(z, 3, 2, 4))
+    fast = FastModel(model, *_tables(model))
+    w = _random_world(model, 500, 20 + z)
+    w.assignment[:] = Greedy(model).assign(_random_world(model, 500, 30 + z), None, None)
+    s = _State.of(w)
+    keys = fast.greedy_keys(s)
+    assert np.array_equal(fast.fast_keys(s), keys)
+    mu = fast.greedy_assign(s, keys)
+    assert np.array_equal(fast.fast_cost(s, mu), fast.cost(s, mu, fast.ref_prefs(s)))
+    k = model.k
+    full, leave = fast.greedy_prefs(s, keys), fast.leave_prefs(s)
+    assert np.array_equal(np.where(full >= k, full, k + 2), leave)
+    rng = np.random.default_rng(z)
+    u = rng.random((w.n, fast.n_uniforms))
+    u[:7, 0 : 3 * z : 3] = fast.fault_cum[np.isfinite(fast.fault_cum)][: 7 * z].reshape(7, z)  # on breakpoints
+    a, b = fast.step(s, full, mu, u), fast.fast_step(s, leave, mu, u)
+    for field in ("goals", "fault", "ranges", "location", "commitment", "available", "away", "assignment"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+
+
+@pytest.mark.parametrize(("z", "confidence"), [(4, 1.0), (6, 0.0), (7, 0.5)])
+def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(z: int, confidence: float) -> None:
+    """The speculative rounds give exactly the plain loop's assignments (random tables: many deviations)."""
+    model = layout_model(grid_layout(z, 3, 2, 4))
+    table, h = _tables(model, seed=z)
+    w = _random_world(model, 120, 40 + z)
+    plain = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=z, confidence=confidence, speculate=False)
+    spec = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=z, confidence=confidence)
+    a, b = decide_batch(plain, w)[1], decide_batch(spec, w)[1]
+    assert np.array_equal(a, b)
+    assert (a != decide_batch(Greedy(model), w)[1]).any()  # the test exercises deviations
+    assert spec.rounds > 1
+
+
+def test_budget_backstop_keeps_the_base_choices() -> None:
+    """budget = 0: one round only; each situation keeps the full rollout's decisions up to its first
+    deviation from the base and the greedy completion after it (the base choices)."""
+    model = layout_model(grid_layout(6, 3, 2, 4))
+    table, h = _tables(model, seed=3)
+    w = _random_world(model, 150, 61)
+    full = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=1, confidence=0.0)
+    cut = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=1, confidence=0.0, budget=0.0)
+    mu_full, mu_cut = decide_batch(full, w)[1], decide_batch(cut, w)[1]
+    assert full.rounds > 1 and cut.rounds == 1 and cut.budget_hits == 1 and full.budget_hits == 0
+    f, s = full.fast, _State.of(w)
+    keys, stages = f.greedy_keys(s), np.arange(model.z)
+    first = np.full(w.n, model.z)
+    for i in reversed(range(model.z)):
+        base = f.greedy_assign(s, keys, np.where(stages < i, mu_full, -1))[:, i]
+        first = np.where(mu_full[:, i] != base, i, first)
+    expected = f.greedy_assign(s, keys, np.where(stages[None, :] <= first[:, None], mu_full, -1))
+    assert np.array_equal(mu_cut, expected)
+    assert (mu_cut != mu_full).any()
