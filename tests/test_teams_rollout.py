@@ -59,8 +59,15 @@ def test_fast_model_is_the_simulators_dynamics_and_greedy(z: int) -> None:
     assert np.array_equal(fast.greedy_assign(s, keys), mu)
     u = np.random.default_rng(z + 1).random((w.n, dyn.n_uniforms))
     w2, s2 = dyn.step(w, prefs, mu, u), fast.step(s, prefs, mu, u)
-    for a, b in (("goals", "goals"), ("fault", "fault"), ("ranges", "ranges"), ("location", "location"),
-                 ("commitment", "commitment"), ("available", "available"), ("away_pref", "away")):
+    for a, b in (
+        ("goals", "goals"),
+        ("fault", "fault"),
+        ("ranges", "ranges"),
+        ("location", "location"),
+        ("commitment", "commitment"),
+        ("available", "available"),
+        ("away_pref", "away"),
+    ):
         assert np.array_equal(getattr(w2, a), getattr(s2, b)), a
     assert np.array_equal(s2.assignment, mu)
 
