@@ -450,6 +450,8 @@ class RolloutPlanner:
         confidence: float = 1.0,
         speculate: bool = True,
         budget: float | None = None,
+        refine_samples: int = 0,
+        refine_horizon: int | None = None,
     ) -> None:
         """`RolloutPlanner(pol)` for a loaded artifact (policy13's planner interface), or
         `RolloutPlanner(model, pref_table, h_table)` from solve_level1 (no dense bids needed)."""
@@ -477,6 +479,11 @@ class RolloutPlanner:
         self.budget = None if budget is None else float(budget)  # CPU seconds per assign call (backstop)
         self.rounds = 0  # simulation rounds of the last assign
         self.budget_hits = 0  # assign calls (all batches so far) cut short by the budget
+        if refine_samples < 0 or (refine_horizon is not None and refine_horizon < 1):
+            raise ValueError("rollout: refine_samples must be >= 0 and refine_horizon >= 1")
+        self.refine_samples = int(refine_samples)
+        self.refine_horizon = self.horizon if refine_horizon is None else int(refine_horizon)
+        self.refined = 0  # close decisions re-estimated (all calls so far)
 
     def uav_preferences(
         self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
@@ -501,20 +508,23 @@ class RolloutPlanner:
         values[np.arange(len(pref)), pref] = keys.max(axis=1, initial=0) + 1.0
         return values, pref
 
-    def _q(self, s0: _State, prefs0: np.ndarray, fixed: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _q(
+        self, s0: _State, prefs0: np.ndarray, fixed: np.ndarray, u: np.ndarray, horizon: int | None = None
+    ) -> np.ndarray:
         """Sampled Q-factors (rows,) of the first-epoch assignments pinned by `fixed` (rest greedy), then
         the base policy for H - 1 epochs; u (rows, H, m) are the rows' uniforms."""
         f = self.fast
+        horizon = self.horizon if horizon is None else horizon
         s = s0
         mu = f.greedy_assign(s, f.fast_keys(s), fixed)
         total = f.fast_cost(s, mu)
         s = f.fast_step(s, prefs0, mu, u[:, 0])
         disc = 1.0
-        for t in range(1, self.horizon):
+        for t in range(1, horizon):
             disc *= self.gamma
             mu = f.greedy_assign(s, f.fast_keys(s))
             total = total + disc * f.fast_cost(s, mu)
-            if t + 1 < self.horizon:
+            if t + 1 < horizon:
                 # step reads only who leaves for service or charging from the preferences (leave_prefs)
                 s = f.fast_step(s, f.leave_prefs(s), mu, u[:, t])
         return total
@@ -523,21 +533,75 @@ class RolloutPlanner:
         """Multiagent rollout assignment (N, z) for every situation of the batch (module docstring)."""
         s = _State.of(world)
         prefs = np.asarray(prefs, dtype=np.int64)
-        u = self.rng.random((s.goals.shape[0], self.samples, self.horizon, self.fast.n_uniforms))
+        n = s.goals.shape[0]
+        u = self.rng.random((n, self.samples, self.horizon, self.fast.n_uniforms))
+        # per situation, the seed of its refinement paths (the same whichever UAV and round asks)
+        seeds = self.rng.integers(0, 2**63, size=n) if self.refine_samples else np.zeros(n, dtype=np.int64)
         if self.speculate:
-            return self._assign_speculative(s, prefs, u)
-        return self._assign_plain(s, prefs, u)
+            return self._assign_speculative(s, prefs, u, seeds)
+        return self._assign_plain(s, prefs, u, seeds)
 
-    def _score(self, q: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Confidence score (rows, c) of candidates' sampled Q (rows, c, m) against the base's qb (rows, m),
-        and the base's tolerance (rows,): deviate only where score < -tolerance."""
+    def _score(self, q: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mean paired difference and confidence score (rows, c) of candidates' sampled Q (rows, c, m)
+        against the base's qb (rows, m), and the tolerance (rows,): deviate only where score < -tolerance."""
         d = q - qb[:, None, :]  # paired differences (common random numbers)
-        score = d.mean(axis=2)
-        if self.samples > 1 and self.confidence > 0:
-            score = score + self.confidence * d.std(axis=2, ddof=1) / math.sqrt(self.samples)
-        return score, 1e-9 * (1.0 + np.abs(qb.mean(axis=1)))
+        mean = d.mean(axis=2)
+        score = mean
+        m = q.shape[2]
+        if m > 1 and self.confidence > 0:
+            score = mean + self.confidence * d.std(axis=2, ddof=1) / math.sqrt(m)
+        return mean, score, 1e-9 * (1.0 + np.abs(qb.mean(axis=1)))
 
-    def _assign_plain(self, s: _State, prefs: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _decide(
+        self,
+        s: _State,
+        prefs: np.ndarray,
+        seeds: np.ndarray,
+        rows: np.ndarray,
+        fixed_b: np.ndarray,
+        fixed_c: np.ndarray,
+        q: np.ndarray,
+        qb: np.ndarray,
+        valid: np.ndarray,
+        base: np.ndarray,
+    ) -> np.ndarray:
+        """The choice (pairs,) of each (situation, UAV) pair from its candidates' sampled Q (pairs, k+1, m)
+        and the base's qb (pairs, m): a candidate clear of the noise (score < -tolerance), else, with
+        refinement on, the best-mean candidate if it is better on average and its re-estimate on
+        refine_samples fresh paths of refine_horizon epochs is clear; else the base choice. `fixed_c(v)`
+        gives the pairs' pinned first assignments with candidate v (pairs, z); fixed_b the base's."""
+        mean, score, tol = self._score(q, qb)
+        score = np.where(valid, score, np.inf)
+        best = np.argmin(score, axis=1)
+        ra = np.arange(len(best))
+        better = score[ra, best] < -tol
+        out = np.where(better, best, base)
+        if self.refine_samples:
+            mean = np.where(valid, mean, np.inf)
+            top = np.argmin(mean, axis=1)
+            close = np.flatnonzero(~better & (mean[ra, top] < -tol))
+            if len(close):
+                self.refined += len(close)
+                ok = self._refine(s, prefs, seeds, rows[close], fixed_b[close], fixed_c(top)[close])
+                out[close] = np.where(ok, top[close], base[close])
+        return out
+
+    def _refine(
+        self, s: _State, prefs: np.ndarray, seeds: np.ndarray, rows: np.ndarray, fixed_b: np.ndarray,
+        fixed_c: np.ndarray,
+    ) -> np.ndarray:  # fmt: skip
+        """Whether each candidate (pairs, z pinned) beats its base (pairs, z) clearly on the re-estimate."""
+        m2, h2, nu = self.refine_samples, self.refine_horizon, self.fast.n_uniforms
+        ur = np.stack([np.random.default_rng(int(seeds[r])).random((m2, h2, nu)) for r in rows])
+        both = np.concatenate([rows, rows])
+        sub = s.take(both).repeat(m2)
+        fixed = np.repeat(np.concatenate([fixed_b, fixed_c]), m2, axis=0)
+        uu = np.concatenate([ur, ur]).reshape(2 * len(rows) * m2, h2, nu)
+        q = self._q(sub, np.repeat(prefs[both], m2, axis=0), fixed, uu, h2).reshape(2, len(rows), 1, m2)
+        _, score, tol = self._score(q[1], q[0][:, 0])
+        return score[:, 0] < -tol
+
+    def _assign_plain(self, s: _State, prefs: np.ndarray, u: np.ndarray, seeds: np.ndarray) -> np.ndarray:
         """The reference implementation: one UAV at a time, one batched simulation per UAV."""
         f, k, z = self.fast, self.model.k, self.model.z
         n = s.goals.shape[0]
@@ -578,15 +642,21 @@ class RolloutPlanner:
             q = self._q(sub, np.repeat(prefs[active], c * m, axis=0), fixed, ua).reshape(na, c, m)
             ra = np.arange(na)
             qb = q[ra, np.searchsorted(cols, base_i[active])]  # (na, m): the base choice, same samples
-            score, tol = self._score(q, qb)
-            score = np.where(valid[active][:, cols], score, np.inf)
-            best = np.argmin(score, axis=1)
+            qfull = np.broadcast_to(qb[:, None, :], (na, k + 1, m)).copy()
+            qfull[:, cols] = q
+            fixed_b = chosen[active].copy()  # the base's pinned first assignment: prefix and base_i
+
+            def fixed_c(v: np.ndarray, fixed_b: np.ndarray = fixed_b, i: int = i) -> np.ndarray:
+                out = fixed_b.copy()
+                out[:, i] = v
+                return out
+
             # keep the base choice unless a candidate is better (the cost-improvement argument)
-            better = score[ra, best] < -tol
-            chosen[active, i] = np.where(better, cols[best], base_i[active])
+            chosen[active, i] = self._decide(s, prefs, seeds, active, fixed_b, fixed_c, qfull, qb,
+                                             valid[active], base_i[active])  # fmt: skip
         return chosen
 
-    def _assign_speculative(self, s: _State, prefs: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _assign_speculative(self, s: _State, prefs: np.ndarray, u: np.ndarray, seeds: np.ndarray) -> np.ndarray:
         """The same decisions as `_assign_plain`, with fewer, larger simulations: every remaining UAV's
         candidates are simulated in one batch on the assumption that the UAVs before it keep their base
         choices (the greedy completion g of the decided prefix, consistent). Where UAV j deviates, the
@@ -648,10 +718,15 @@ class RolloutPlanner:
             pair[pr, pj] = np.arange(len(pr))
             qmat = np.broadcast_to(qb_row[pr][:, None, :], (len(pr), k + 1, m)).copy()
             qmat[pair[tr, tj], tv] = qc
-            score, tol = self._score(qmat, qb_row[pr])
-            score = np.where(valid[pr, pj], score, np.inf)
-            best = np.argmin(score, axis=1)
-            decided = np.where(score[np.arange(len(pr)), best] < -tol, best, g[pr, pj])
+            fixed_b = g[pr]
+
+            def fixed_c(v: np.ndarray, fixed_b: np.ndarray = fixed_b, pj: np.ndarray = pj) -> np.ndarray:
+                out = np.where(stage[None, :] > pj[:, None], -1, fixed_b)
+                out[np.arange(len(pj)), pj] = v
+                return out
+
+            decided = self._decide(s, prefs, seeds, pending[pr], fixed_b, fixed_c, qmat, qb_row[pr],
+                                   valid[pr, pj], g[pr, pj])  # fmt: skip
             dev = np.zeros((npd, z), dtype=bool)
             dev[pr, pj] = decided != g[pr, pj]
             any_dev = dev.any(axis=1)
