@@ -7,8 +7,12 @@ Each solve runs in a subprocess (its own peak RSS); results are cached in $GCS_A
 /tmp/gcs-assign-bench) by model hash. Decision latency is CPU time (time.process_time) of one decision
 (one situation) on one thread, so other load on the machine counts less than in wall time.
 
-    python tools/bench_scale.py [--json] [--configs paper 3x3:3,3 6x5:5,5 ...] [--episodes 100]
-        [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8]
+    python tools/bench_scale.py [--json] [--configs paper 3:3:3x3 6:5:5x5 ...] [--episodes 100]
+        [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8] [--confidence 1]
+        [--refine-samples 0 --refine-horizon H] [--budget-ms MS]
+
+--budget-ms sets the rollout's CPU backstop for the single decisions timed (RolloutPlanner's budget, off by
+default); the latency figures then count the decisions it cut (`budget_hits`).
 
 A config is `paper` or `Z:K:RxC` (Z UAVs, K goals, an R x C grid from policies.layout).
 """
@@ -89,8 +93,13 @@ def worker(kind: str, model_json: str, out: str) -> None:
         if kind == "level1":
             lv = solve_level1(model)
             np.savez(out, prefs=lv.prefs, h_table=lv.h_table)
-            info = {"states": lv.states, "lumped": lv.lumped_states, "iterations": lv.iterations,
-                    "residual": lv.residual, "seconds": lv.seconds}
+            info = {
+                "states": lv.states,
+                "lumped": lv.lumped_states,
+                "iterations": lv.iterations,
+                "residual": lv.residual,
+                "seconds": lv.seconds,
+            }
         else:
             t0 = time.perf_counter()
             bids = solve_uav(model).bids  # dense level-1 bids (eq. 18): the tied central model reads them
@@ -100,9 +109,15 @@ def worker(kind: str, model_json: str, out: str) -> None:
             res = solver.solve()
             policy = solver.greedy(res.values).astype(np.int16)  # eq. 12, broadcast form over the variables
             np.savez(out, policy=policy, actions=np.array(cm.actions, dtype=np.int8), fault_digit=cm.fault_digit)
-            info = {"states": model.n_central_states, "lumped": int(np.prod(solver.engine.rshape)),
-                    "fault_blocks": int(cm.n_fault_values), "actions": len(cm.actions),
-                    "iterations": res.iterations, "residual": res.residual, "seconds": time.perf_counter() - t0}
+            info = {
+                "states": model.n_central_states,
+                "lumped": int(np.prod(solver.engine.rshape)),
+                "fault_blocks": int(cm.n_fault_values),
+                "actions": len(cm.actions),
+                "iterations": res.iterations,
+                "residual": res.residual,
+                "seconds": time.perf_counter() - t0,
+            }
     info["cpu_seconds"] = time.process_time() - c0
     info["peak_mib"] = peak_mib()
     print(json.dumps(info))
@@ -143,8 +158,16 @@ class ExactCentral:
         """Level-1 preferences of N UAV states (values unused by assign)."""
         n = len(fault)
         one = np.zeros((n, 1), np.int64)
-        s = _State(np.asarray(goals), np.asarray(fault)[:, None], np.asarray(ranges)[:, None, :],
-                   np.asarray(location)[:, None], np.asarray(commitment)[:, None], np.ones((n, 1), bool), one, one)
+        s = _State(
+            np.asarray(goals),
+            np.asarray(fault)[:, None],
+            np.asarray(ranges)[:, None, :],
+            np.asarray(location)[:, None],
+            np.asarray(commitment)[:, None],
+            np.ones((n, 1), bool),
+            one,
+            one,
+        )
         p = self.fast.ref_prefs(s)[:, 0]
         return np.zeros((n, self.model.k + 3)), p
 
@@ -214,8 +237,12 @@ def visited(model: Model, fast: FastModel, planner: Any, w0: World, seeds: np.nd
         out.append(w)
         prefs, mu = decide_batch(planner, w)
         w = fast.step(_State.of(w), prefs, mu, u[:, t]).world()
-    return World(*(np.concatenate([getattr(x, f) for x in out]) for f in
-                   ("goals", "assignment", "fault", "ranges", "location", "commitment", "available", "away_pref")))
+    return World(
+        *(
+            np.concatenate([getattr(x, f) for x in out])
+            for f in ("goals", "assignment", "fault", "ranges", "location", "commitment", "available", "away_pref")
+        )
+    )
 
 
 def mean_ci(x: np.ndarray) -> tuple[float, float]:
@@ -231,19 +258,41 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
     l1, l1_arr = solved("level1", model, level1_key(model))
     fast = FastModel(model, l1_arr["prefs"], l1_arr["h_table"])
     row: dict[str, Any] = {
-        "config": spec, "z": model.z, "k": model.k, "q": model.q,
+        "config": spec,
+        "z": model.z,
+        "k": model.k,
+        "q": model.q,
         "level1": {kk: l1[kk] for kk in ("states", "lumped", "iterations", "seconds", "cpu_seconds", "peak_mib")},
     }
     planners: dict[str, Any] = {
         "greedy": Greedy(model),
-        "rollout": RolloutPlanner(model, l1_arr["prefs"], l1_arr["h_table"], horizon=args.horizon,
-                                  samples=args.samples, confidence=args.confidence),
+        "rollout": RolloutPlanner(
+            model,
+            l1_arr["prefs"],
+            l1_arr["h_table"],
+            horizon=args.horizon,
+            samples=args.samples,
+            confidence=args.confidence,
+            refine_samples=args.refine_samples,
+            refine_horizon=args.refine_horizon,
+        ),
     }
     # exact level 2 where it fits: z <= 3 and k <= 3 (the lumped z = 3, k = 3 level 2 has 884,736 states)
     if model.z <= 3 and model.k <= 3:
         c, c_arr = solved("central", model, "l2-" + model.hash[:16])
-        row["central"] = {kk: c[kk] for kk in ("states", "lumped", "fault_blocks", "actions", "iterations",
-                                               "seconds", "cpu_seconds", "peak_mib")}
+        row["central"] = {
+            kk: c[kk]
+            for kk in (
+                "states",
+                "lumped",
+                "fault_blocks",
+                "actions",
+                "iterations",
+                "seconds",
+                "cpu_seconds",
+                "peak_mib",
+            )
+        }
         planners = {"exact": ExactCentral(model, fast, c_arr), **planners}
     else:
         row["central"] = {"states": model.n_central_states, "exact": "does not fit"}
@@ -261,15 +310,23 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
     states = visited(model, fast, planners["greedy"], start_world(model, args.starts[-1], seeds[:10]), seeds[:10], 20)
     pick = np.random.default_rng(0).permutation(states.n)[: args.decisions]
     sample = states.take(pick)
+    ro = planners["rollout"]
+    ro.budget = None if args.budget_ms is None else args.budget_ms / 1e3  # single decisions only
+    hits = ro.budget_hits
     row["decision_ms"] = {name: latencies(p, sample, args.decisions) for name, p in planners.items()}
+    row["decision_ms"]["rollout"]["budget_hits"] = ro.budget_hits - hits
+    row["decision_ms"]["rollout"]["decisions"] = min(args.decisions, sample.n)
+    row["rollout_refined"] = ro.refined
     return row
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of docs/teams.md."""
-    out = ["| z | k | q | level-1 states (lumped) | L1 s | L1 MiB | central states | L2 s | L2 MiB | "
-           "rollout p50/p99 ms | start | exact | rollout | greedy | rollout - exact | rollout - greedy |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| z | k | q | level-1 states (lumped) | L1 s | L1 MiB | central states | L2 s | L2 MiB | "
+        "rollout p50/p99 ms | start | exact | rollout | greedy | rollout - exact | rollout - greedy |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         l1, c = r["level1"], r["central"]
         l2s = f"{c['seconds']:.0f}" if "seconds" in c else "-"
@@ -308,6 +365,9 @@ def main() -> None:
     p.add_argument("--horizon", type=int, default=10)
     p.add_argument("--samples", type=int, default=8)
     p.add_argument("--confidence", type=float, default=1.0)
+    p.add_argument("--refine-samples", type=int, default=0)
+    p.add_argument("--refine-horizon", type=int, default=None)
+    p.add_argument("--budget-ms", type=float, default=None)
     p.add_argument("--starts", nargs="+", default=["nominal", "faults"], choices=["nominal", "faults"])
     p.add_argument("--json", action="store_true")
     p.add_argument("--worker", nargs=3, metavar=("KIND", "MODEL", "OUT"), help=argparse.SUPPRESS)
@@ -324,8 +384,18 @@ def main() -> None:
             rows.append(row)
             print(f"bench_scale: {spec} done in {row['bench_seconds']} s", file=sys.stderr, flush=True)
     load = os.getloadavg()
-    meta = {"load_avg": [round(x, 2) for x in load], "cpus": os.cpu_count(), "horizon": args.horizon,
-            "samples": args.samples, "confidence": args.confidence, "episodes": args.episodes, "epochs": args.epochs}
+    meta = {
+        "load_avg": [round(x, 2) for x in load],
+        "cpus": os.cpu_count(),
+        "horizon": args.horizon,
+        "samples": args.samples,
+        "confidence": args.confidence,
+        "refine_samples": args.refine_samples,
+        "refine_horizon": args.refine_horizon,
+        "budget_ms": args.budget_ms,
+        "episodes": args.episodes,
+        "epochs": args.epochs,
+    }
     if args.json:
         print(json.dumps({"meta": meta, "rows": rows}, indent=1))
     else:
