@@ -238,6 +238,7 @@ class FastModel:
         self.return_prob = float(model.central.return_prob)
         self._uavs = np.arange(z)[None, :]
         self._row_cache: dict[int, np.ndarray] = {}
+        self._offset_cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         # fast paths of the simulation (the same values, fewer and smaller numpy operations)
         q = model.q
         self.key_loc_flat = np.ascontiguousarray(self.key_loc.reshape(z * q, k))  # [i q + l - 1, j]
@@ -343,14 +344,19 @@ class FastModel:
         """step (equal outcomes) with flat indices and the fault transition by lookup (fast_lut)."""
         k, z = self.k, self.z
         g, avail = s.goals, s.available
+        n = g.shape[0]
+        off_k, off_zk, off_k1 = self._offsets(n)
         flying = avail & (mu > 0)
         leaving = avail & (mu == 0) & ((prefs == k) | (prefs == k + 1))
-        j = np.maximum(mu - 1, 0)  # (N, z)
-        g_j = np.take_along_axis(g, j, axis=1)
-        r_j = np.take_along_axis(s.ranges, j[:, :, None], axis=2)[:, :, 0]
-        p = np.where(flying & (g_j > 0) & (r_j > 0), self.achieve_f[s.fault - 1] * r_j, 0.0)
-        ach_p = np.zeros((g.shape[0], k + 1))
-        np.put_along_axis(ach_p, mu, p, axis=1)  # distinct goals: no two flying UAVs write the same goal
+        j = mu - 1
+        j[j < 0] = 0  # (N, z)
+        jk = off_k + j
+        g_j = g.reshape(-1)[jk]
+        r_j = s.ranges.reshape(-1)[off_zk + j]
+        flies = flying & (g_j > 0)
+        p = np.where(flies & (r_j > 0), self.achieve_f[s.fault - 1] * r_j, 0.0)
+        ach_p = np.zeros((n, k + 1))
+        ach_p.reshape(-1)[off_k1 + mu] = p  # distinct goals: no two flying UAVs write the same goal
         achieved = u[:, 3 * z : 3 * z + k] < ach_p[:, 1:]
         uc = u[:, 3 * z + k : 3 * z + 2 * k]
         chained = (uc >= self.chain_c0[g]).astype(np.int64) + (uc >= self.chain_c1[g])
@@ -364,7 +370,7 @@ class FastModel:
             nf[r, i] = (uf[r, i, None] >= self.fault_cum[s.fault[r, i] - 1]).sum(axis=1)
         fault = np.where(evolve, nf + 1, s.fault)
         location = np.where(flying, self.goal_region[j], np.where(leaving, self.model.base_region, s.location))
-        commitment = np.where(flying & (g_j > 0) & (np.take_along_axis(new_g, j, axis=1) > 0), mu, 0)
+        commitment = np.where(flies & (new_g.reshape(-1)[jk] > 0), mu, 0)
         back = ~avail & (u[:, 1 : 3 * z : 3] < self.return_prob)
         fault = np.where(back & (s.away == k), 1, fault)
         ranges = s.ranges
@@ -373,6 +379,14 @@ class FastModel:
             ranges = np.where(recharged[:, :, None], 1, ranges)
         away = np.where(leaving, prefs, np.where(back, k + 2, s.away))
         return _State(new_g, fault, ranges, location, commitment, evolve | back, away, mu)
+
+    def _offsets(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flat-index row offsets (N, 1) for (N, k) and (N, k + 1) arrays and (N, z) of (N, z, k) ones."""
+        o = self._offset_cache.get(n)
+        if o is None:
+            r = np.arange(n)[:, None]
+            o = self._offset_cache[n] = (r * self.k, r * (self.z * self.k) + self._uavs * self.k, r * (self.k + 1))
+        return o
 
     # ------------------------------------------------------------------ model
 
@@ -484,6 +498,7 @@ class RolloutPlanner:
         self.refine_samples = int(refine_samples)
         self.refine_horizon = self.horizon if refine_horizon is None else int(refine_horizon)
         self.refined = 0  # close decisions re-estimated (all calls so far)
+        self.refine_wide = False
 
     def uav_preferences(
         self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
@@ -579,7 +594,8 @@ class RolloutPlanner:
         if self.refine_samples:
             mean = np.where(valid, mean, np.inf)
             top = np.argmin(mean, axis=1)
-            close = np.flatnonzero(~better & (mean[ra, top] < -tol))
+            lower = 2 * mean[ra, top] - score[ra, top]  # mean - c standard errors: the interval reaches 0
+            close = np.flatnonzero(~better & ((lower if self.refine_wide else mean[ra, top]) < -tol))
             if len(close):
                 self.refined += len(close)
                 ok = self._refine(s, prefs, seeds, rows[close], fixed_b[close], fixed_c(top)[close])
