@@ -21,7 +21,12 @@ candidate), not as a theorem on the true costs; tools/bench_scale.py measures it
 
 Cost per decision: at most z (k + 1) Q-factors, each M paths of H epochs of an O(z k) simulation step:
 O(z^2 k^2 M H) arithmetic, linear in z in the number of Q-factors (against (k+1)^z joint assignments).
-All episodes of a batch and all candidates of a UAV are simulated together (numpy).
+All episodes of a batch are simulated together (numpy), and speculatively all UAVs' candidates too: a
+round simulates every remaining UAV's candidates assuming the UAVs before it keep their base choices, and
+only a deviation from the base starts a new round for the UAVs after it (the same decisions as the
+one-UAV-at-a-time loop, `_assign_plain`, tested). Options: refinement of close decisions (more samples
+and a longer horizon only where the best candidate is better on average but not clear of the noise) and
+a CPU budget (a backstop: after it the undecided UAVs keep their base choices).
 """
 
 from __future__ import annotations
@@ -498,7 +503,6 @@ class RolloutPlanner:
         self.refine_samples = int(refine_samples)
         self.refine_horizon = self.horizon if refine_horizon is None else int(refine_horizon)
         self.refined = 0  # close decisions re-estimated (all calls so far)
-        self.refine_wide = False
 
     def uav_preferences(
         self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
@@ -594,8 +598,7 @@ class RolloutPlanner:
         if self.refine_samples:
             mean = np.where(valid, mean, np.inf)
             top = np.argmin(mean, axis=1)
-            lower = 2 * mean[ra, top] - score[ra, top]  # mean - c standard errors: the interval reaches 0
-            close = np.flatnonzero(~better & ((lower if self.refine_wide else mean[ra, top]) < -tol))
+            close = np.flatnonzero(~better & (mean[ra, top] < -tol))
             if len(close):
                 self.refined += len(close)
                 ok = self._refine(s, prefs, seeds, rows[close], fixed_b[close], fixed_c(top)[close])

@@ -133,6 +133,8 @@ def test_rollout_rejects_bad_settings() -> None:
     table, h = _tables(model)
     with pytest.raises(ValueError, match="horizon"):
         RolloutPlanner(model, table, h, horizon=0)
+    with pytest.raises(ValueError, match="refine"):
+        RolloutPlanner(model, table, h, refine_samples=-1)
     with pytest.raises(ValueError, match="preference table"):
         RolloutPlanner(model, np.zeros(5, dtype=np.int8), h)
     with pytest.raises(ValueError, match="pref_table and h_table"):
@@ -183,18 +185,28 @@ def test_fast_paths_are_the_plain_model(z: int) -> None:
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
 
 
-@pytest.mark.parametrize(("z", "confidence"), [(4, 1.0), (6, 0.0), (7, 0.5)])
-def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(z: int, confidence: float) -> None:
-    """The speculative rounds give exactly the plain loop's assignments (random tables: many deviations)."""
+@pytest.mark.parametrize(("z", "confidence", "refine"), [(4, 1.0, 0), (6, 0.0, 0), (7, 0.5, 0), (5, 2.0, 16)])
+def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(z: int, confidence: float, refine: int) -> None:
+    """The speculative rounds give exactly the plain loop's assignments (random tables: many deviations),
+    with or without the refinement of close decisions."""
     model = layout_model(grid_layout(z, 3, 2, 4))
     table, h = _tables(model, seed=z)
     w = _random_world(model, 120, 40 + z)
-    plain = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=z, confidence=confidence, speculate=False)
-    spec = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=z, confidence=confidence)
+    kw = {
+        "horizon": 4,
+        "samples": 4,
+        "seed": z,
+        "confidence": confidence,
+        "refine_samples": refine,
+        "refine_horizon": 6,
+    }
+    plain = RolloutPlanner(model, table, h, speculate=False, **kw)
+    spec = RolloutPlanner(model, table, h, **kw)
     a, b = decide_batch(plain, w)[1], decide_batch(spec, w)[1]
     assert np.array_equal(a, b)
     assert (a != decide_batch(Greedy(model), w)[1]).any()  # the test exercises deviations
     assert spec.rounds > 1
+    assert (plain.refined > 0) == (refine > 0)
 
 
 def test_budget_backstop_keeps_the_base_choices() -> None:
