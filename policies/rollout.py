@@ -452,8 +452,9 @@ class RolloutPlanner:
     `confidence` c: a UAV leaves its base choice only for a candidate whose paired mean Q difference
     plus c standard errors is below 0 (c = 0: the plain sampled argmin). `speculate` (default) simulates all
     remaining UAVs' candidates per round (the same decisions as the one-UAV-at-a-time loop, fewer numpy
-    calls); `budget` (CPU seconds per assign call, default None: off) is a backstop: once spent, no new
-    round starts and the undecided UAVs keep their base choices; `budget_hits` counts the calls it cut."""
+    calls); `budget` (CPU seconds per situation, so budget x N for a batch of N; default None: off) is a
+    backstop: once spent, no new round starts and the undecided UAVs keep their base choices (a round
+    under way is finished); `budget_hits` counts the assign calls it cut."""
 
     method = "multiagent rollout (Bertsekas), base policy greedy"
 
@@ -495,7 +496,7 @@ class RolloutPlanner:
         self.confidence = float(confidence)
         self.gamma = model.gamma
         self.speculate = bool(speculate)
-        self.budget = None if budget is None else float(budget)  # CPU seconds per assign call (backstop)
+        self.budget = None if budget is None else float(budget)  # CPU seconds per situation (backstop)
         self.rounds = 0  # simulation rounds of the last assign
         self.budget_hits = 0  # assign calls (all batches so far) cut short by the budget
         if refine_samples < 0 or (refine_horizon is not None and refine_horizon < 1):
@@ -632,7 +633,7 @@ class RolloutPlanner:
         t0 = time.process_time()
         self.rounds = 0
         for i in range(z):
-            if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget:
+            if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget * n:
                 chosen = f.greedy_assign(s, keys0, chosen)  # the rest keep their base choices
                 self.budget_hits += 1
                 break
@@ -697,7 +698,7 @@ class RolloutPlanner:
             npd = len(pending)
             sp = s.take(pending)
             g = f.greedy_assign(sp, keys0[pending], chosen[pending])  # (npd, z): base choices, consistent
-            if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget:
+            if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget * n:
                 chosen[pending] = g  # backstop: the undecided UAVs keep their base choices
                 self.budget_hits += 1
                 break

@@ -11,8 +11,8 @@ Each solve runs in a subprocess (its own peak RSS); results are cached in $GCS_A
         [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8] [--confidence 1]
         [--refine-samples 0 --refine-horizon H] [--budget-ms MS]
 
---budget-ms sets the rollout's CPU backstop for the single decisions timed (RolloutPlanner's budget, off by
-default); the latency figures then count the decisions it cut (`budget_hits`).
+--budget-ms sets the rollout's CPU backstop per situation (RolloutPlanner's budget, off by default); each
+start and the latency figures count the assign calls it cut (`budget_hits`).
 
 A config is `paper` or `Z:K:RxC` (Z UAVs, K goals, an R x C grid from policies.layout).
 """
@@ -275,6 +275,7 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
             confidence=args.confidence,
             refine_samples=args.refine_samples,
             refine_horizon=args.refine_horizon,
+            budget=None if args.budget_ms is None else args.budget_ms / 1e3,
         ),
     }
     # exact level 2 where it fits: z <= 3 and k <= 3 (the lumped z = 3, k = 3 level 2 has 884,736 states)
@@ -297,8 +298,10 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
     else:
         row["central"] = {"states": model.n_central_states, "exact": "does not fit"}
     seeds = np.arange(args.episodes)
+    ro = planners["rollout"]
     for start in args.starts:
         w0 = start_world(model, start, seeds)
+        hits = ro.budget_hits
         costs = {name: closed_loop(model, fast, p, w0, seeds, args.epochs) for name, p in planners.items()}
         res: dict[str, Any] = {name: dict(zip(("mean", "ci95"), mean_ci(c), strict=True)) for name, c in costs.items()}
         for ref in ("exact", "greedy"):
@@ -306,12 +309,11 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
                 d = costs["rollout"] - costs[ref]
                 m, h = mean_ci(d)
                 res[f"rollout_vs_{ref}"] = {"diff": m, "ci95": h, "pct": round(100 * m / costs[ref].mean(), 2)}
+        res["budget_hits"] = ro.budget_hits - hits
         row[start] = res
     states = visited(model, fast, planners["greedy"], start_world(model, args.starts[-1], seeds[:10]), seeds[:10], 20)
     pick = np.random.default_rng(0).permutation(states.n)[: args.decisions]
     sample = states.take(pick)
-    ro = planners["rollout"]
-    ro.budget = None if args.budget_ms is None else args.budget_ms / 1e3  # single decisions only
     hits = ro.budget_hits
     row["decision_ms"] = {name: latencies(p, sample, args.decisions) for name, p in planners.items()}
     row["decision_ms"]["rollout"]["budget_hits"] = ro.budget_hits - hits
