@@ -497,13 +497,14 @@ class RolloutPlanner:
         self.gamma = model.gamma
         self.speculate = bool(speculate)
         self.budget = None if budget is None else float(budget)  # CPU seconds per situation (backstop)
-        self.rounds = 0  # simulation rounds of the last assign
+        self.rounds = 0  # simulation rounds of the last assign (the most of its chunks)
         self.budget_hits = 0  # assign calls (all batches so far) cut short by the budget
         if refine_samples < 0 or (refine_horizon is not None and refine_horizon < 1):
             raise ValueError("rollout: refine_samples must be >= 0 and refine_horizon >= 1")
         self.refine_samples = int(refine_samples)
         self.refine_horizon = self.horizon if refine_horizon is None else int(refine_horizon)
         self.refined = 0  # close decisions re-estimated (all calls so far)
+        self.max_rows = 1 << 15  # simulated paths per speculative round (memory bound for large batches)
 
     def uav_preferences(
         self, fault: np.ndarray, ranges: np.ndarray, goals: np.ndarray, location: np.ndarray, commitment: np.ndarray
@@ -557,9 +558,19 @@ class RolloutPlanner:
         u = self.rng.random((n, self.samples, self.horizon, self.fast.n_uniforms))
         # per situation, the seed of its refinement paths (the same whichever UAV and round asks)
         seeds = self.rng.integers(0, 2**63, size=n) if self.refine_samples else np.zeros(n, dtype=np.int64)
-        if self.speculate:
+        if not self.speculate:
+            return self._assign_plain(s, prefs, u, seeds)
+        # situations are independent: chunks bound the round's rows (z (k + 1) M per situation at most)
+        chunk = max(1, self.max_rows // (self.model.z * (self.model.k + 1) * self.samples))
+        if n <= chunk:
             return self._assign_speculative(s, prefs, u, seeds)
-        return self._assign_plain(s, prefs, u, seeds)
+        parts, rounds = [], 0
+        for lo in range(0, n, chunk):
+            r = np.arange(lo, min(n, lo + chunk))
+            parts.append(self._assign_speculative(s.take(r), prefs[r], u[r], seeds[r]))
+            rounds = max(rounds, self.rounds)
+        self.rounds = rounds
+        return np.concatenate(parts)
 
     def _score(self, q: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mean paired difference and confidence score (rows, c) of candidates' sampled Q (rows, c, m)

@@ -207,6 +207,9 @@ def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(z: int, confi
     assert (a != decide_batch(Greedy(model), w)[1]).any()  # the test exercises deviations
     assert spec.rounds > 1
     assert (plain.refined > 0) == (refine > 0)
+    chunked = RolloutPlanner(model, table, h, **kw)
+    chunked.max_rows = 1  # one situation per chunk: the same decisions
+    assert np.array_equal(decide_batch(chunked, w)[1], a)
 
 
 def test_budget_backstop_keeps_the_base_choices() -> None:
