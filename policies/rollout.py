@@ -46,7 +46,7 @@ from policies.solver import FactoredSolver
 from policies.spaces import uav_space
 from policies.uav import build_uav, fault_classes, fault_matrix, priority_chain
 
-BASES = ("greedy",)
+BASES = ("greedy", "greedy-partial")
 
 
 def preference_table(model: Model, bids: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
@@ -314,6 +314,39 @@ class FastModel:
             c3[r, :, j] = -1
         return mu
 
+    def base_assign(
+        self, s: _State, keys: np.ndarray, fixed: np.ndarray | None = None, base: str = "greedy"
+    ) -> np.ndarray:
+        """The base policy's joint assignment (N, z), `fixed` pinned as in greedy_assign. "greedy": greedy's;
+        "greedy-partial": then the available partially faulty UAVs (fault class 1) left without a task,
+        with range, take the open goals still free by the same key order (pinned UAVs stay as pinned)."""
+        mu = self.greedy_assign(s, keys, fixed)
+        if base == "greedy":
+            return mu
+        n, z, k = mu.shape[0], self.z, self.k
+        free = s.available & (self.fclass[s.fault - 1] == 1) & (mu == 0)
+        if fixed is not None:
+            free &= fixed < 0
+        if not free.any():
+            return mu
+        taken = np.zeros((n, k + 1), dtype=bool)
+        np.put_along_axis(taken, mu, True, axis=1)
+        ok = free[:, :, None] & ((s.goals > 0) & ~taken[:, 1:])[:, None, :] & (s.ranges > 0)
+        flat = np.where(ok, keys, -1).reshape(n, z * k)
+        rows = np.arange(n)
+        for _ in range(min(z, k)):
+            best = np.argmax(flat, axis=1)
+            good = flat[rows, best] >= 0
+            if not good.any():
+                break
+            r, b = rows[good], best[good]
+            i, j = b // k, b % k
+            mu[r, i] = j + 1
+            c3 = flat.reshape(n, z, k)
+            c3[r, i, :] = -1
+            c3[r, :, j] = -1
+        return mu
+
     # ------------------------------------------------------------------ fast paths (the same values)
 
     def fast_keys(self, s: _State) -> np.ndarray:
@@ -472,6 +505,7 @@ class RolloutPlanner:
         budget: float | None = None,
         refine_samples: int = 0,
         refine_horizon: int | None = None,
+        base: str = "greedy",
     ) -> None:
         """`RolloutPlanner(pol)` for a loaded artifact (policy13's planner interface), or
         `RolloutPlanner(model, pref_table, h_table)` from solve_level1 (no dense bids needed)."""
@@ -504,6 +538,9 @@ class RolloutPlanner:
         self.refine_samples = int(refine_samples)
         self.refine_horizon = self.horizon if refine_horizon is None else int(refine_horizon)
         self.refined = 0  # close decisions re-estimated (all calls so far)
+        if base not in BASES:
+            raise ValueError(f"rollout: base {base!r} is not one of {BASES}")
+        self.base = base
         self.max_rows = 1 << 15  # simulated paths per speculative round (memory bound for large batches)
 
     def uav_preferences(
@@ -537,13 +574,13 @@ class RolloutPlanner:
         f = self.fast
         horizon = self.horizon if horizon is None else horizon
         s = s0
-        mu = f.greedy_assign(s, f.fast_keys(s), fixed)
+        mu = f.base_assign(s, f.fast_keys(s), fixed, self.base)
         total = f.fast_cost(s, mu)
         s = f.fast_step(s, prefs0, mu, u[:, 0])
         disc = 1.0
         for t in range(1, horizon):
             disc *= self.gamma
-            mu = f.greedy_assign(s, f.fast_keys(s))
+            mu = f.base_assign(s, f.fast_keys(s), None, self.base)
             total = total + disc * f.fast_cost(s, mu)
             if t + 1 < horizon:
                 # step reads only who leaves for service or charging from the preferences (leave_prefs)
@@ -645,11 +682,11 @@ class RolloutPlanner:
         self.rounds = 0
         for i in range(z):
             if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget * n:
-                chosen = f.greedy_assign(s, keys0, chosen)  # the rest keep their base choices
+                chosen = f.base_assign(s, keys0, chosen, self.base)  # the rest keep their base choices
                 self.budget_hits += 1
                 break
             # the greedy completion of the prefix gives UAV i's base choice (consistent completion)
-            base_i = f.greedy_assign(s, keys0, chosen)[:, i]
+            base_i = f.base_assign(s, keys0, chosen, self.base)[:, i]
             taken = np.zeros((n, k + 1), dtype=bool)
             np.put_along_axis(taken, np.maximum(chosen, 0), True, axis=1)
             taken[:, 0] = False
@@ -708,7 +745,7 @@ class RolloutPlanner:
         while len(pending):
             npd = len(pending)
             sp = s.take(pending)
-            g = f.greedy_assign(sp, keys0[pending], chosen[pending])  # (npd, z): base choices, consistent
+            g = f.base_assign(sp, keys0[pending], chosen[pending], self.base)  # (npd, z): base choices
             if self.budget is not None and self.rounds and time.process_time() - t0 > self.budget * n:
                 chosen[pending] = g  # backstop: the undecided UAVs keep their base choices
                 self.budget_hits += 1

@@ -101,6 +101,29 @@ def test_greedy_completion_is_consistent() -> None:
         assert np.array_equal(fast.greedy_assign(s, keys, fixed), joint)
 
 
+def test_greedy_partial_base_is_consistent_and_extends_greedy() -> None:
+    """The greedy-partial base keeps greedy's pairs, sends only free partially faulty UAVs with range to
+    goals left open, and its completion is consistent (pinning its own choices changes nothing)."""
+    model = layout_model(grid_layout(6, 4, 3, 3))
+    fast = FastModel(model, *_tables(model))
+    s = _State.of(_random_world(model, 400, 12))
+    keys = fast.greedy_keys(s)
+    greedy, joint = fast.greedy_assign(s, keys), fast.base_assign(s, keys, None, "greedy-partial")
+    extra = (joint != greedy) & (greedy == 0)
+    assert extra.any() and np.array_equal(np.where(extra, 0, joint), greedy)
+    assert (fast.fclass[s.fault[extra] - 1] == 1).all() and s.available[extra].all()
+    r, i = np.nonzero(extra)
+    assert (s.ranges[r, i, joint[r, i] - 1] > 0).all()
+    for row in joint:
+        nz = row[row > 0]
+        assert len(nz) == len(set(nz.tolist()))
+    for order in (np.arange(model.z), np.arange(model.z)[::-1]):
+        fixed = np.full_like(joint, -1)
+        for i in order:
+            fixed[:, i] = joint[:, i]
+            assert np.array_equal(fast.base_assign(s, keys, fixed, "greedy-partial"), joint)
+
+
 def test_preferences_from_the_lumped_level_1_equal_the_bids(tiny_pol) -> None:
     lv = solve_level1(tiny_pol.model)
     assert lv.lumped_states < lv.states
@@ -135,6 +158,8 @@ def test_rollout_rejects_bad_settings() -> None:
         RolloutPlanner(model, table, h, horizon=0)
     with pytest.raises(ValueError, match="refine"):
         RolloutPlanner(model, table, h, refine_samples=-1)
+    with pytest.raises(ValueError, match="base"):
+        RolloutPlanner(model, table, h, base="hungarian")
     with pytest.raises(ValueError, match="preference table"):
         RolloutPlanner(model, np.zeros(5, dtype=np.int8), h)
     with pytest.raises(ValueError, match="pref_table and h_table"):
@@ -185,8 +210,13 @@ def test_fast_paths_are_the_plain_model(z: int) -> None:
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
 
 
-@pytest.mark.parametrize(("z", "confidence", "refine"), [(4, 1.0, 0), (6, 0.0, 0), (7, 0.5, 0), (5, 2.0, 16)])
-def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(z: int, confidence: float, refine: int) -> None:
+@pytest.mark.parametrize(
+    ("z", "confidence", "refine", "base"),
+    [(4, 1.0, 0, "greedy"), (6, 0.0, 0, "greedy"), (7, 0.5, 0, "greedy-partial"), (5, 2.0, 16, "greedy")],
+)
+def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(
+    z: int, confidence: float, refine: int, base: str
+) -> None:
     """The speculative rounds give exactly the plain loop's assignments (random tables: many deviations),
     with or without the refinement of close decisions."""
     model = layout_model(grid_layout(z, 3, 2, 4))
@@ -204,7 +234,8 @@ def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(z: int, confi
     spec = RolloutPlanner(model, table, h, **kw)
     a, b = decide_batch(plain, w)[1], decide_batch(spec, w)[1]
     assert np.array_equal(a, b)
-    assert (a != decide_batch(Greedy(model), w)[1]).any()  # the test exercises deviations
+    base_mu = spec.fast.base_assign(_State.of(w), spec.fast.greedy_keys(_State.of(w)), None, base)
+    assert (a != base_mu).any()  # the test exercises deviations from the base
     assert spec.rounds > 1
     assert (plain.refined > 0) == (refine > 0)
     chunked = RolloutPlanner(model, table, h, **kw)

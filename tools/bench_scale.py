@@ -9,7 +9,7 @@ Each solve runs in a subprocess (its own peak RSS); results are cached in $GCS_A
 
     python tools/bench_scale.py [--json] [--configs paper 3:3:3x3 6:5:5x5 ...] [--episodes 100]
         [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8] [--confidence 1]
-        [--refine-samples 0 --refine-horizon H] [--budget-ms MS]
+        [--refine-samples 0 --refine-horizon H] [--budget-ms MS] [--base greedy|greedy-partial]
 
 --budget-ms sets the rollout's CPU backstop per situation (RolloutPlanner's budget, off by default); each
 start and the latency figures count the assign calls it cut (`budget_hits`).
@@ -39,7 +39,7 @@ from policies.baselines import Greedy
 from policies.central import build_central, fault_blocks
 from policies.config import Model, model_from_dict, preset
 from policies.layout import default_priorities, grid_layout, layout_model
-from policies.rollout import FastModel, RolloutPlanner, _State, solve_level1
+from policies.rollout import BASES, FastModel, RolloutPlanner, _State, solve_level1
 from policies.simulate import World, decide_batch, episode_uniforms, make_world
 from policies.solver import FactoredSolver
 
@@ -182,6 +182,19 @@ class ExactCentral:
         return self.actions[self.policy[idx]]
 
 
+class BasePlanner(Greedy):
+    """A rollout base policy on its own (FastModel.base_assign; greedy's preferences): for --base."""
+
+    def __init__(self, model: Model, fast: FastModel, base: str) -> None:
+        super().__init__(model, name=f"base {base}")
+        self.fast, self.base = fast, base
+
+    def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """The base policy's joint assignment."""
+        s = _State.of(world)
+        return self.fast.base_assign(s, self.fast.greedy_keys(s), None, self.base)
+
+
 # ------------------------------------------------------------------------------------------- runs
 
 
@@ -276,8 +289,11 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
             refine_samples=args.refine_samples,
             refine_horizon=args.refine_horizon,
             budget=None if args.budget_ms is None else args.budget_ms / 1e3,
+            base=args.base,
         ),
     }
+    if args.base != "greedy":
+        planners["base"] = BasePlanner(model, fast, args.base)  # the base alone (JSON: base_vs_greedy)
     # exact level 2 where it fits: z <= 3 and k <= 3 (the lumped z = 3, k = 3 level 2 has 884,736 states)
     if model.z <= 3 and model.k <= 3:
         c, c_arr = solved("central", model, "l2-" + model.hash[:16])
@@ -304,11 +320,14 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
         hits = ro.budget_hits
         costs = {name: closed_loop(model, fast, p, w0, seeds, args.epochs) for name, p in planners.items()}
         res: dict[str, Any] = {name: dict(zip(("mean", "ci95"), mean_ci(c), strict=True)) for name, c in costs.items()}
-        for ref in ("exact", "greedy"):
+        for ref in ("exact", "greedy", "base"):
             if ref in costs:
                 d = costs["rollout"] - costs[ref]
                 m, h = mean_ci(d)
                 res[f"rollout_vs_{ref}"] = {"diff": m, "ci95": h, "pct": round(100 * m / costs[ref].mean(), 2)}
+        if "base" in costs:
+            m, h = mean_ci(costs["base"] - costs["greedy"])
+            res["base_vs_greedy"] = {"diff": m, "ci95": h, "pct": round(100 * m / costs["greedy"].mean(), 2)}
         res["budget_hits"] = ro.budget_hits - hits
         row[start] = res
     states = visited(model, fast, planners["greedy"], start_world(model, args.starts[-1], seeds[:10]), seeds[:10], 20)
@@ -370,6 +389,7 @@ def main() -> None:
     p.add_argument("--refine-samples", type=int, default=0)
     p.add_argument("--refine-horizon", type=int, default=None)
     p.add_argument("--budget-ms", type=float, default=None)
+    p.add_argument("--base", default="greedy", choices=list(BASES))
     p.add_argument("--starts", nargs="+", default=["nominal", "faults"], choices=["nominal", "faults"])
     p.add_argument("--json", action="store_true")
     p.add_argument("--worker", nargs=3, metavar=("KIND", "MODEL", "OUT"), help=argparse.SUPPRESS)
@@ -395,6 +415,7 @@ def main() -> None:
         "refine_samples": args.refine_samples,
         "refine_horizon": args.refine_horizon,
         "budget_ms": args.budget_ms,
+        "base": args.base,
         "episodes": args.episodes,
         "epochs": args.epochs,
     }
