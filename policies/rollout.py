@@ -8,16 +8,18 @@ u_1..u_{i-1} and the later ones completed by the base policy; each candidate is 
     Q(x, u) = J(x, u) + sum_{t=1}^{H-1} gamma^t J(x_t, mu_base(x_t))      (eq. 21 cost, eq. 18 discount)
 
 estimated on M sampled paths of the model (the same random numbers for every candidate: common random
-numbers), and the best one is kept. The base policy is the greedy rule of policies.baselines.Greedy
-(nearest highest-priority reachable goal, joint, maintenance by rule); the cost is eq. 21 charged with
-the level-1 preferences (the solved bids, eq. 18), exactly as policies.simulate charges every planner.
+numbers), and the best one is kept. The base policy (`base`) is "greedy-partial" (default): the greedy
+rule of policies.baselines.Greedy (nearest highest-priority reachable goal, joint, maintenance by rule),
+then the available partially faulty UAVs left without a task are sent to the open goals nobody took (same key
+order); or "greedy" alone. The cost is eq. 21 charged with the level-1 preferences (the solved bids,
+eq. 18), exactly as policies.simulate charges every planner.
 
-Guarantee: the base policy's own choice is always a candidate and the greedy completion of a prefix is
-consistent (fixing UAV i at its greedy goal and completing the rest greedily gives the greedy joint
-assignment), so the chosen Q is <= the base policy's Q at every state; with exact Q-factors this is
-rollout's cost improvement, J_rollout <= J_base (Bertsekas, Prop. 2 of the paper above). With the
-sampled, truncated Q used here the inequality holds for the estimates (same samples for every
-candidate), not as a theorem on the true costs; tools/bench_scale.py measures it.
+Guarantee: the base policy's own choice is always a candidate and the base's completion of a prefix is
+consistent (fixing UAV i at its base choice and completing the rest by the base gives the base's joint
+assignment; both phases are greedy matchings), so the chosen Q is <= the base policy's Q at every
+state; with exact Q-factors this is rollout's cost improvement, J_rollout <= J_base (Bertsekas, Prop. 2
+of the paper above). With the sampled, truncated Q used here the inequality holds for the estimates
+(same samples for every candidate), not as a theorem on the true costs; tools/bench_scale.py measures it.
 
 Cost per decision: at most z (k + 1) Q-factors, each M paths of H epochs of an O(z k) simulation step:
 O(z^2 k^2 M H) arithmetic, linear in z in the number of Q-factors (against (k+1)^z joint assignments).
@@ -479,17 +481,20 @@ class FastModel:
 class RolloutPlanner:
     """The multiagent rollout planner as a policies.simulate.BatchPolicy (see the module docstring).
 
-    Preferences are the base policy's (greedy's rule), so the planner differs from greedy only in the
-    assignment and the cost-improvement argument applies to greedy itself. `horizon` H and `samples` M
-    set the Q-factor estimate; `seed` the planner's own random numbers (independent of the world's).
-    `confidence` c: a UAV leaves its base choice only for a candidate whose paired mean Q difference
-    plus c standard errors is below 0 (c = 0: the plain sampled argmin). `speculate` (default) simulates all
-    remaining UAVs' candidates per round (the same decisions as the one-UAV-at-a-time loop, fewer numpy
-    calls); `budget` (CPU seconds per situation, so budget x N for a batch of N; default None: off) is a
-    backstop: once spent, no new round starts and the undecided UAVs keep their base choices (a round
-    under way is finished); `budget_hits` counts the assign calls it cut."""
+    Preferences are greedy's rule (both bases share it), so the planner differs from its base only in the
+    assignment and the cost-improvement argument applies to the base itself. `base`: "greedy-partial"
+    (default: greedy, then free partially faulty UAVs with range to the goals left open; measured better
+    than greedy, docs/teams.md section 5) or "greedy" (policies.baselines.Greedy). `horizon` H and
+    `samples` M set the Q-factor estimate; `seed` the planner's own random numbers (independent of the
+    world's). `confidence` c: a UAV leaves its base choice only for a candidate whose paired mean Q
+    difference plus c standard errors is below 0 (c = 0: the plain sampled argmin; default 2, section 5).
+    `speculate` (default) simulates all remaining UAVs' candidates per round (the same decisions as the
+    one-UAV-at-a-time loop, fewer numpy calls); `budget` (CPU seconds per situation, so budget x N for a
+    batch of N; default None: off) is a backstop: once spent, no new round starts and the undecided UAVs
+    keep their base choices (a round under way is finished); `budget_hits` counts the assign calls it cut.
+    `refine_samples`, `refine_horizon` (default 0: off): re-estimate close decisions (`_decide`)."""
 
-    method = "multiagent rollout (Bertsekas), base policy greedy"
+    method = "multiagent rollout (Bertsekas), base policy greedy-partial"  # per instance: its base
 
     def __init__(
         self,
@@ -500,12 +505,12 @@ class RolloutPlanner:
         samples: int = 8,
         seed: int = 0,
         name: str = "rollout",
-        confidence: float = 1.0,
+        confidence: float = 2.0,
         speculate: bool = True,
         budget: float | None = None,
         refine_samples: int = 0,
         refine_horizon: int | None = None,
-        base: str = "greedy",
+        base: str = "greedy-partial",
     ) -> None:
         """`RolloutPlanner(pol)` for a loaded artifact (policy13's planner interface), or
         `RolloutPlanner(model, pref_table, h_table)` from solve_level1 (no dense bids needed)."""
@@ -541,6 +546,7 @@ class RolloutPlanner:
         if base not in BASES:
             raise ValueError(f"rollout: base {base!r} is not one of {BASES}")
         self.base = base
+        self.method = f"multiagent rollout (Bertsekas), base policy {base}"
         self.max_rows = 1 << 15  # simulated paths per speculative round (memory bound for large batches)
 
     def uav_preferences(

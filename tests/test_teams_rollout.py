@@ -257,8 +257,8 @@ def test_budget_backstop_keeps_the_base_choices() -> None:
     keys, stages = f.greedy_keys(s), np.arange(model.z)
     first = np.full(w.n, model.z)
     for i in reversed(range(model.z)):
-        base = f.greedy_assign(s, keys, np.where(stages < i, mu_full, -1))[:, i]
+        base = f.base_assign(s, keys, np.where(stages < i, mu_full, -1), full.base)[:, i]
         first = np.where(mu_full[:, i] != base, i, first)
-    expected = f.greedy_assign(s, keys, np.where(stages[None, :] <= first[:, None], mu_full, -1))
+    expected = f.base_assign(s, keys, np.where(stages[None, :] <= first[:, None], mu_full, -1), full.base)
     assert np.array_equal(mu_cut, expected)
     assert (mu_cut != mu_full).any()

@@ -8,8 +8,8 @@ Each solve runs in a subprocess (its own peak RSS); results are cached in $GCS_A
 (one situation) on one thread, so other load on the machine counts less than in wall time.
 
     python tools/bench_scale.py [--json] [--configs paper 3:3:3x3 6:5:5x5 ...] [--episodes 100]
-        [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8] [--confidence 1]
-        [--refine-samples 0 --refine-horizon H] [--budget-ms MS] [--base greedy|greedy-partial]
+        [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8] [--confidence 2]
+        [--refine-samples 0 --refine-horizon H] [--budget-ms MS] [--base greedy-partial|greedy]
 
 --budget-ms sets the rollout's CPU backstop per situation (RolloutPlanner's budget, off by default); each
 start and the latency figures count the assign calls it cut (`budget_hits`).
@@ -385,11 +385,11 @@ def main() -> None:
     p.add_argument("--decisions", type=int, default=200)
     p.add_argument("--horizon", type=int, default=10)
     p.add_argument("--samples", type=int, default=8)
-    p.add_argument("--confidence", type=float, default=1.0)
+    p.add_argument("--confidence", type=float, default=2.0)
     p.add_argument("--refine-samples", type=int, default=0)
     p.add_argument("--refine-horizon", type=int, default=None)
     p.add_argument("--budget-ms", type=float, default=None)
-    p.add_argument("--base", default="greedy", choices=list(BASES))
+    p.add_argument("--base", default="greedy-partial", choices=list(BASES))
     p.add_argument("--starts", nargs="+", default=["nominal", "faults"], choices=["nominal", "faults"])
     p.add_argument("--json", action="store_true")
     p.add_argument("--worker", nargs=3, metavar=("KIND", "MODEL", "OUT"), help=argparse.SUPPRESS)
