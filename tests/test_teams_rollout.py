@@ -138,8 +138,12 @@ def test_rollout_flies_a_partially_faulty_uav_greedy_leaves_idle() -> None:
     w = make_world(model, [2, 2], [1, 2], [[1, 1], [1, 1]])
     greedy_mu = decide_batch(Greedy(model), w)[1][0]
     assert sorted(greedy_mu.tolist()) == [0, greedy_mu.max()] and greedy_mu[1] == 0
-    mu = decide_batch(RolloutPlanner(model, lv.prefs, lv.h_table, horizon=8, samples=16), w)[1][0]
-    assert mu[0] > 0 and mu[1] > 0 and mu[0] != mu[1]
+    greedy_base = RolloutPlanner(model, lv.prefs, lv.h_table, horizon=8, samples=16, base="greedy", confidence=1)
+    mu = decide_batch(greedy_base, w)[1][0]
+    assert mu[0] > 0 and mu[1] > 0 and mu[0] != mu[1]  # the lookahead finds it
+    default = RolloutPlanner(model, lv.prefs, lv.h_table)
+    assert default.base == "greedy-partial" and "greedy-partial" in default.method
+    assert np.array_equal(decide_batch(default, w)[1][0], mu)  # the default base sends it itself
 
 
 def test_rollout_keeps_the_base_choice_when_nothing_is_open() -> None:
