@@ -290,9 +290,29 @@ class FastModel:
     def greedy_assign(self, s: _State, keys: np.ndarray, fixed: np.ndarray | None = None) -> np.ndarray:
         """Greedy's joint assignment (N, z); `fixed` (N, z) >= 0 pins a UAV's choice (0 = none) and the
         rest are completed greedily around it (fixed goals are taken)."""
+        return self._match(s, keys, fixed, partial=False)
+
+    def base_assign(
+        self, s: _State, keys: np.ndarray, fixed: np.ndarray | None = None, base: str = "greedy"
+    ) -> np.ndarray:
+        """The base policy's joint assignment (N, z), `fixed` pinned as in greedy_assign. "greedy": greedy's;
+        "greedy-partial": then the available partially faulty UAVs (fault class 1) left without a task,
+        with range, take the open goals still free by the same key order (pinned UAVs stay as pinned)."""
+        return self._match(s, keys, fixed, partial=base != "greedy")
+
+    def _match(self, s: _State, keys: np.ndarray, fixed: np.ndarray | None, partial: bool) -> np.ndarray:
+        """Greedy matching by key; with `partial`, the partially faulty UAVs' pairs ranked below every
+        healthy pair (one loop: the same as matching the healthy UAVs first, then the partial ones on the
+        goals left)."""
         n, z, k = s.goals.shape[0], self.z, self.k
-        ok = (s.available & (s.fault == 1))[:, :, None] & (s.goals > 0)[:, None, :] & (s.ranges > 0)
-        cand = np.where(ok, keys, -1)
+        reach = (s.goals > 0)[:, None, :] & (s.ranges > 0)
+        if partial:
+            cls = self.fclass[s.fault - 1]
+            healthy, part = s.available & (cls == 0), s.available & (cls == 1)
+            cand = np.where(healthy[:, :, None] & reach, keys + 3 * self.key_g, -1)  # above any key (g <= 2)
+            cand = np.where(part[:, :, None] & reach, keys, cand)
+        else:
+            cand = np.where((s.available & (s.fault == 1))[:, :, None] & reach, keys, -1)
         mu = np.zeros((n, z), dtype=np.int64)
         if fixed is not None:
             pinned = fixed >= 0
@@ -303,39 +323,6 @@ class FastModel:
             cand = np.where(taken[:, None, 1:], -1, cand)
         rows = np.arange(n)
         flat = cand.reshape(n, z * k)
-        for _ in range(min(z, k)):
-            best = np.argmax(flat, axis=1)
-            good = flat[rows, best] >= 0
-            if not good.any():
-                break
-            r, b = rows[good], best[good]
-            i, j = b // k, b % k
-            mu[r, i] = j + 1
-            c3 = flat.reshape(n, z, k)
-            c3[r, i, :] = -1
-            c3[r, :, j] = -1
-        return mu
-
-    def base_assign(
-        self, s: _State, keys: np.ndarray, fixed: np.ndarray | None = None, base: str = "greedy"
-    ) -> np.ndarray:
-        """The base policy's joint assignment (N, z), `fixed` pinned as in greedy_assign. "greedy": greedy's;
-        "greedy-partial": then the available partially faulty UAVs (fault class 1) left without a task,
-        with range, take the open goals still free by the same key order (pinned UAVs stay as pinned)."""
-        mu = self.greedy_assign(s, keys, fixed)
-        if base == "greedy":
-            return mu
-        n, z, k = mu.shape[0], self.z, self.k
-        free = s.available & (self.fclass[s.fault - 1] == 1) & (mu == 0)
-        if fixed is not None:
-            free &= fixed < 0
-        if not free.any():
-            return mu
-        taken = np.zeros((n, k + 1), dtype=bool)
-        np.put_along_axis(taken, mu, True, axis=1)
-        ok = free[:, :, None] & ((s.goals > 0) & ~taken[:, 1:])[:, None, :] & (s.ranges > 0)
-        flat = np.where(ok, keys, -1).reshape(n, z * k)
-        rows = np.arange(n)
         for _ in range(min(z, k)):
             best = np.argmax(flat, axis=1)
             good = flat[rows, best] >= 0

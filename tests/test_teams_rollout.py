@@ -124,6 +124,37 @@ def test_greedy_partial_base_is_consistent_and_extends_greedy() -> None:
             assert np.array_equal(fast.base_assign(s, keys, fixed, "greedy-partial"), joint)
 
 
+def _two_phase(fast: FastModel, s: _State, keys: np.ndarray, fixed: np.ndarray | None) -> np.ndarray:
+    """Reference greedy-partial: greedy, then a greedy matching of the free partial UAVs on the goals left."""
+    mu = fast.greedy_assign(s, keys, fixed)
+    n, k = mu.shape[0], fast.k
+    free = s.available & (fast.fclass[s.fault - 1] == 1) & (mu == 0)
+    if fixed is not None:
+        free &= fixed < 0
+    taken = np.zeros((n, k + 1), dtype=bool)
+    np.put_along_axis(taken, mu, True, axis=1)
+    cand = np.where(free[:, :, None] & ((s.goals > 0) & ~taken[:, 1:])[:, None, :] & (s.ranges > 0), keys, -1)
+    for r in range(n):
+        c = cand[r].copy()
+        while c.max() >= 0:
+            i, j = np.unravel_index(np.argmax(c), c.shape)
+            mu[r, i] = j + 1
+            c[i, :] = -1
+            c[:, j] = -1
+    return mu
+
+
+@pytest.mark.parametrize("z", [4, 8])
+def test_greedy_partial_in_one_loop_is_the_two_phase_rule(z: int) -> None:
+    model = layout_model(grid_layout(z, 4, 3, 3))
+    fast = FastModel(model, *_tables(model))
+    s = _State.of(_random_world(model, 300, 70 + z))
+    keys = fast.greedy_keys(s)
+    fixed = np.where(np.random.default_rng(z).random((300, z)) < 0.3, fast.greedy_assign(s, keys), -1)
+    for f in (None, fixed):
+        assert np.array_equal(fast.base_assign(s, keys, f, "greedy-partial"), _two_phase(fast, s, keys, f))
+
+
 def test_preferences_from_the_lumped_level_1_equal_the_bids(tiny_pol) -> None:
     lv = solve_level1(tiny_pol.model)
     assert lv.lumped_states < lv.states
