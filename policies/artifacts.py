@@ -45,7 +45,8 @@ PAPER_FAULT_BLOCKS = 4  # the paper's faults lump to {1}, {2,3,4}, {5..9}, {10..
 MAX_TEAM_UAV_STATES = 64_000_000  # team artifacts keep one int8 preference per level-1 state (k = 5, q = 25: 21M)
 METHOD_EXACT = "exact value iteration"  # manifest["levels"]["central"]["method"]: the solved eq. 12 policy
 METHOD_ROLLOUT = "multiagent rollout"  # ... or decided online (policies.rollout, docs/teams.md)
-ROLLOUT_SETTINGS = {"base": "greedy", "horizon": 10, "samples": 8, "confidence": 1.0, "seed": 0}
+ROLLOUT_SETTINGS = {"base": "greedy-partial", "horizon": 10, "samples": 8, "confidence": 2.0, "seed": 0}  # the
+# RolloutPlanner defaults (tested), recorded in a team artifact's manifest and used when it is loaded
 
 Progress = Callable[[str, int, float], None]
 
@@ -622,7 +623,8 @@ class TeamPolicies:
 
         s = self.settings
         return RolloutPlanner(self.model, np.asarray(self.prefs), np.asarray(self.h_table), horizon=s["horizon"],
-                              samples=s["samples"], seed=s["seed"], name=name, confidence=s["confidence"])  # fmt: skip
+                              samples=s["samples"], seed=s["seed"], name=name, confidence=s["confidence"],
+                              base=s["base"])  # fmt: skip
 
     def no_bids(self, what: str) -> ArtifactError:
         """The one-line error for a use that needs the level-1 bids, which a team artifact does not store."""

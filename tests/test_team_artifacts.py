@@ -111,7 +111,7 @@ def test_team_artifact_holds_level_1_exactly(team: tuple[Path, Path], capsys: py
     model = load_mission_model(m)
     manifest = json.loads((art / "manifest.json").read_text())
     c = manifest["levels"]["central"]
-    assert c["method"] == METHOD_ROLLOUT and c["base"] == "greedy" and c["horizon"] >= 1 and c["samples"] >= 1
+    assert c["method"] == METHOD_ROLLOUT and c["base"] == "greedy-partial" and c["horizon"] >= 1 and c["samples"] >= 1
     assert c["states"] == model.n_central_states and c["actions"] == len(assignments(model.k, model.z))
     assert sorted(manifest["files"]) == ["central_h.npy", "model.json", "uav_prefs.npy"]
     pol = load_policies(art, expect_hash=model.hash)
@@ -124,6 +124,20 @@ def test_team_artifact_holds_level_1_exactly(team: tuple[Path, Path], capsys: py
     assert main(["solve", "--mission", str(m), "--out", str(art), "--quiet", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["levels"]["central"]["method"] == METHOD_ROLLOUT and "iterations" not in summary["levels"]["central"]
+
+
+def test_recorded_settings_are_the_planners_defaults_and_are_used(team: tuple[Path, Path]) -> None:
+    import inspect
+
+    from policies.artifacts import ROLLOUT_SETTINGS
+    from policies.rollout import RolloutPlanner
+
+    params = inspect.signature(RolloutPlanner).parameters
+    assert {k: params[k].default for k in ROLLOUT_SETTINGS} == ROLLOUT_SETTINGS
+    _, art = team
+    pol = load_policies(art)
+    planner = pol.planner()
+    assert (planner.horizon, planner.samples, planner.base) == (10, 8, "greedy-partial")
 
 
 def test_station_decides_with_a_team_artifact(team: tuple[Path, Path]) -> None:

@@ -59,8 +59,15 @@ def test_fast_model_is_the_simulators_dynamics_and_greedy(z: int) -> None:
     assert np.array_equal(fast.greedy_assign(s, keys), mu)
     u = np.random.default_rng(z + 1).random((w.n, dyn.n_uniforms))
     w2, s2 = dyn.step(w, prefs, mu, u), fast.step(s, prefs, mu, u)
-    for a, b in (("goals", "goals"), ("fault", "fault"), ("ranges", "ranges"), ("location", "location"),
-                 ("commitment", "commitment"), ("available", "available"), ("away_pref", "away")):
+    for a, b in (
+        ("goals", "goals"),
+        ("fault", "fault"),
+        ("ranges", "ranges"),
+        ("location", "location"),
+        ("commitment", "commitment"),
+        ("available", "available"),
+        ("away_pref", "away"),
+    ):
         assert np.array_equal(getattr(w2, a), getattr(s2, b)), a
     assert np.array_equal(s2.assignment, mu)
 
@@ -94,6 +101,60 @@ def test_greedy_completion_is_consistent() -> None:
         assert np.array_equal(fast.greedy_assign(s, keys, fixed), joint)
 
 
+def test_greedy_partial_base_is_consistent_and_extends_greedy() -> None:
+    """The greedy-partial base keeps greedy's pairs, sends only free partially faulty UAVs with range to
+    goals left open, and its completion is consistent (pinning its own choices changes nothing)."""
+    model = layout_model(grid_layout(6, 4, 3, 3))
+    fast = FastModel(model, *_tables(model))
+    s = _State.of(_random_world(model, 400, 12))
+    keys = fast.greedy_keys(s)
+    greedy, joint = fast.greedy_assign(s, keys), fast.base_assign(s, keys, None, "greedy-partial")
+    extra = (joint != greedy) & (greedy == 0)
+    assert extra.any() and np.array_equal(np.where(extra, 0, joint), greedy)
+    assert (fast.fclass[s.fault[extra] - 1] == 1).all() and s.available[extra].all()
+    r, i = np.nonzero(extra)
+    assert (s.ranges[r, i, joint[r, i] - 1] > 0).all()
+    for row in joint:
+        nz = row[row > 0]
+        assert len(nz) == len(set(nz.tolist()))
+    for order in (np.arange(model.z), np.arange(model.z)[::-1]):
+        fixed = np.full_like(joint, -1)
+        for i in order:
+            fixed[:, i] = joint[:, i]
+            assert np.array_equal(fast.base_assign(s, keys, fixed, "greedy-partial"), joint)
+
+
+def _two_phase(fast: FastModel, s: _State, keys: np.ndarray, fixed: np.ndarray | None) -> np.ndarray:
+    """Reference greedy-partial: greedy, then a greedy matching of the free partial UAVs on the goals left."""
+    mu = fast.greedy_assign(s, keys, fixed)
+    n, k = mu.shape[0], fast.k
+    free = s.available & (fast.fclass[s.fault - 1] == 1) & (mu == 0)
+    if fixed is not None:
+        free &= fixed < 0
+    taken = np.zeros((n, k + 1), dtype=bool)
+    np.put_along_axis(taken, mu, True, axis=1)
+    cand = np.where(free[:, :, None] & ((s.goals > 0) & ~taken[:, 1:])[:, None, :] & (s.ranges > 0), keys, -1)
+    for r in range(n):
+        c = cand[r].copy()
+        while c.max() >= 0:
+            i, j = np.unravel_index(np.argmax(c), c.shape)
+            mu[r, i] = j + 1
+            c[i, :] = -1
+            c[:, j] = -1
+    return mu
+
+
+@pytest.mark.parametrize("z", [4, 8])
+def test_greedy_partial_in_one_loop_is_the_two_phase_rule(z: int) -> None:
+    model = layout_model(grid_layout(z, 4, 3, 3))
+    fast = FastModel(model, *_tables(model))
+    s = _State.of(_random_world(model, 300, 70 + z))
+    keys = fast.greedy_keys(s)
+    fixed = np.where(np.random.default_rng(z).random((300, z)) < 0.3, fast.greedy_assign(s, keys), -1)
+    for f in (None, fixed):
+        assert np.array_equal(fast.base_assign(s, keys, f, "greedy-partial"), _two_phase(fast, s, keys, f))
+
+
 def test_preferences_from_the_lumped_level_1_equal_the_bids(tiny_pol) -> None:
     lv = solve_level1(tiny_pol.model)
     assert lv.lumped_states < lv.states
@@ -108,8 +169,12 @@ def test_rollout_flies_a_partially_faulty_uav_greedy_leaves_idle() -> None:
     w = make_world(model, [2, 2], [1, 2], [[1, 1], [1, 1]])
     greedy_mu = decide_batch(Greedy(model), w)[1][0]
     assert sorted(greedy_mu.tolist()) == [0, greedy_mu.max()] and greedy_mu[1] == 0
-    mu = decide_batch(RolloutPlanner(model, lv.prefs, lv.h_table, horizon=8, samples=16), w)[1][0]
-    assert mu[0] > 0 and mu[1] > 0 and mu[0] != mu[1]
+    greedy_base = RolloutPlanner(model, lv.prefs, lv.h_table, horizon=8, samples=16, base="greedy", confidence=1)
+    mu = decide_batch(greedy_base, w)[1][0]
+    assert mu[0] > 0 and mu[1] > 0 and mu[0] != mu[1]  # the lookahead finds it
+    default = RolloutPlanner(model, lv.prefs, lv.h_table)
+    assert default.base == "greedy-partial" and "greedy-partial" in default.method
+    assert np.array_equal(decide_batch(default, w)[1][0], mu)  # the default base sends it itself
 
 
 def test_rollout_keeps_the_base_choice_when_nothing_is_open() -> None:
@@ -126,6 +191,10 @@ def test_rollout_rejects_bad_settings() -> None:
     table, h = _tables(model)
     with pytest.raises(ValueError, match="horizon"):
         RolloutPlanner(model, table, h, horizon=0)
+    with pytest.raises(ValueError, match="refine"):
+        RolloutPlanner(model, table, h, refine_samples=-1)
+    with pytest.raises(ValueError, match="base"):
+        RolloutPlanner(model, table, h, base="hungarian")
     with pytest.raises(ValueError, match="preference table"):
         RolloutPlanner(model, np.zeros(5, dtype=np.int8), h)
     with pytest.raises(ValueError, match="pref_table and h_table"):
@@ -151,3 +220,80 @@ def test_layout_model_for_ten_uavs() -> None:
     model = layout_model(grid_layout(10, 5, 5, 5))
     assert (model.z, model.k, model.q) == (10, 5, 25)
     assert len(model.central.zeta) == 5
+
+
+@pytest.mark.parametrize("z", [3, 7])
+def test_fast_paths_are_the_plain_model(z: int) -> None:
+    """The simulated epoch's fast paths (keys, cost, step, leave-only preferences) give the same values."""
+    model = layout_model(grid_layout(z, 3, 2, 4))
+    fast = FastModel(model, *_tables(model))
+    w = _random_world(model, 500, 20 + z)
+    w.assignment[:] = Greedy(model).assign(_random_world(model, 500, 30 + z), None, None)
+    s = _State.of(w)
+    keys = fast.greedy_keys(s)
+    assert np.array_equal(fast.fast_keys(s), keys)
+    mu = fast.greedy_assign(s, keys)
+    assert np.array_equal(fast.fast_cost(s, mu), fast.cost(s, mu, fast.ref_prefs(s)))
+    k = model.k
+    full, leave = fast.greedy_prefs(s, keys), fast.leave_prefs(s)
+    assert np.array_equal(np.where(full >= k, full, k + 2), leave)
+    rng = np.random.default_rng(z)
+    u = rng.random((w.n, fast.n_uniforms))
+    u[:7, 0 : 3 * z : 3] = fast.fault_cum[np.isfinite(fast.fault_cum)][: 7 * z].reshape(7, z)  # on breakpoints
+    a, b = fast.step(s, full, mu, u), fast.fast_step(s, leave, mu, u)
+    for field in ("goals", "fault", "ranges", "location", "commitment", "available", "away", "assignment"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+
+
+@pytest.mark.parametrize(
+    ("z", "confidence", "refine", "base"),
+    [(4, 1.0, 0, "greedy"), (6, 0.0, 0, "greedy"), (7, 0.5, 0, "greedy-partial"), (5, 2.0, 16, "greedy")],
+)
+def test_speculative_rollout_decides_as_the_one_uav_at_a_time_loop(
+    z: int, confidence: float, refine: int, base: str
+) -> None:
+    """The speculative rounds give exactly the plain loop's assignments (random tables: many deviations),
+    with or without the refinement of close decisions."""
+    model = layout_model(grid_layout(z, 3, 2, 4))
+    table, h = _tables(model, seed=z)
+    w = _random_world(model, 120, 40 + z)
+    kw = {
+        "horizon": 4,
+        "samples": 4,
+        "seed": z,
+        "confidence": confidence,
+        "refine_samples": refine,
+        "refine_horizon": 6,
+    }
+    plain = RolloutPlanner(model, table, h, speculate=False, **kw)
+    spec = RolloutPlanner(model, table, h, **kw)
+    a, b = decide_batch(plain, w)[1], decide_batch(spec, w)[1]
+    assert np.array_equal(a, b)
+    base_mu = spec.fast.base_assign(_State.of(w), spec.fast.greedy_keys(_State.of(w)), None, base)
+    assert (a != base_mu).any()  # the test exercises deviations from the base
+    assert spec.rounds > 1
+    assert (plain.refined > 0) == (refine > 0)
+    chunked = RolloutPlanner(model, table, h, **kw)
+    chunked.max_rows = 1  # one situation per chunk: the same decisions
+    assert np.array_equal(decide_batch(chunked, w)[1], a)
+
+
+def test_budget_backstop_keeps_the_base_choices() -> None:
+    """budget = 0: one round only; each situation keeps the full rollout's decisions up to its first
+    deviation from the base and the greedy completion after it (the base choices)."""
+    model = layout_model(grid_layout(6, 3, 2, 4))
+    table, h = _tables(model, seed=3)
+    w = _random_world(model, 150, 61)
+    full = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=1, confidence=0.0)
+    cut = RolloutPlanner(model, table, h, horizon=4, samples=4, seed=1, confidence=0.0, budget=0.0)
+    mu_full, mu_cut = decide_batch(full, w)[1], decide_batch(cut, w)[1]
+    assert full.rounds > 1 and cut.rounds == 1 and cut.budget_hits == 1 and full.budget_hits == 0
+    f, s = full.fast, _State.of(w)
+    keys, stages = f.greedy_keys(s), np.arange(model.z)
+    first = np.full(w.n, model.z)
+    for i in reversed(range(model.z)):
+        base = f.base_assign(s, keys, np.where(stages < i, mu_full, -1), full.base)[:, i]
+        first = np.where(mu_full[:, i] != base, i, first)
+    expected = f.base_assign(s, keys, np.where(stages[None, :] <= first[:, None], mu_full, -1), full.base)
+    assert np.array_equal(mu_cut, expected)
+    assert (mu_cut != mu_full).any()

@@ -7,8 +7,12 @@ Each solve runs in a subprocess (its own peak RSS); results are cached in $GCS_A
 /tmp/gcs-assign-bench) by model hash. Decision latency is CPU time (time.process_time) of one decision
 (one situation) on one thread, so other load on the machine counts less than in wall time.
 
-    python tools/bench_scale.py [--json] [--configs paper 3x3:3,3 6x5:5,5 ...] [--episodes 100]
-        [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8]
+    python tools/bench_scale.py [--json] [--configs paper 3:3:3x3 6:5:5x5 ...] [--episodes 100]
+        [--epochs 40] [--decisions 200] [--horizon 10] [--samples 8] [--confidence 2]
+        [--refine-samples 0 --refine-horizon H] [--budget-ms MS] [--base greedy-partial|greedy]
+
+--budget-ms sets the rollout's CPU backstop per situation (RolloutPlanner's budget, off by default); each
+start and the latency figures count the assign calls it cut (`budget_hits`).
 
 A config is `paper` or `Z:K:RxC` (Z UAVs, K goals, an R x C grid from policies.layout).
 """
@@ -35,7 +39,7 @@ from policies.baselines import Greedy
 from policies.central import build_central, fault_blocks
 from policies.config import Model, model_from_dict, preset
 from policies.layout import default_priorities, grid_layout, layout_model
-from policies.rollout import FastModel, RolloutPlanner, _State, solve_level1
+from policies.rollout import BASES, FastModel, RolloutPlanner, _State, solve_level1
 from policies.simulate import World, decide_batch, episode_uniforms, make_world
 from policies.solver import FactoredSolver
 
@@ -89,8 +93,13 @@ def worker(kind: str, model_json: str, out: str) -> None:
         if kind == "level1":
             lv = solve_level1(model)
             np.savez(out, prefs=lv.prefs, h_table=lv.h_table)
-            info = {"states": lv.states, "lumped": lv.lumped_states, "iterations": lv.iterations,
-                    "residual": lv.residual, "seconds": lv.seconds}
+            info = {
+                "states": lv.states,
+                "lumped": lv.lumped_states,
+                "iterations": lv.iterations,
+                "residual": lv.residual,
+                "seconds": lv.seconds,
+            }
         else:
             t0 = time.perf_counter()
             bids = solve_uav(model).bids  # dense level-1 bids (eq. 18): the tied central model reads them
@@ -100,9 +109,15 @@ def worker(kind: str, model_json: str, out: str) -> None:
             res = solver.solve()
             policy = solver.greedy(res.values).astype(np.int16)  # eq. 12, broadcast form over the variables
             np.savez(out, policy=policy, actions=np.array(cm.actions, dtype=np.int8), fault_digit=cm.fault_digit)
-            info = {"states": model.n_central_states, "lumped": int(np.prod(solver.engine.rshape)),
-                    "fault_blocks": int(cm.n_fault_values), "actions": len(cm.actions),
-                    "iterations": res.iterations, "residual": res.residual, "seconds": time.perf_counter() - t0}
+            info = {
+                "states": model.n_central_states,
+                "lumped": int(np.prod(solver.engine.rshape)),
+                "fault_blocks": int(cm.n_fault_values),
+                "actions": len(cm.actions),
+                "iterations": res.iterations,
+                "residual": res.residual,
+                "seconds": time.perf_counter() - t0,
+            }
     info["cpu_seconds"] = time.process_time() - c0
     info["peak_mib"] = peak_mib()
     print(json.dumps(info))
@@ -132,7 +147,7 @@ class ExactCentral:
 
     def __init__(self, model: Model, fast: FastModel, arrays: Any) -> None:
         self.model, self.fast = model, fast
-        self.policy = arrays["policy"]  # broadcast form over (g..., A, u_1..u_z), u = d * B + fault block
+        self.policy = arrays["policy"]  # broadcast form over (g..., w_1..w_z), w_i = (a_i, u_i), u = d * B + block
         self.actions = np.asarray(arrays["actions"], dtype=np.int64)
         self.fault_digit = np.asarray(arrays["fault_digit"], dtype=np.int64)
         self.nf = int(self.fault_digit.max()) + 1
@@ -143,8 +158,16 @@ class ExactCentral:
         """Level-1 preferences of N UAV states (values unused by assign)."""
         n = len(fault)
         one = np.zeros((n, 1), np.int64)
-        s = _State(np.asarray(goals), np.asarray(fault)[:, None], np.asarray(ranges)[:, None, :],
-                   np.asarray(location)[:, None], np.asarray(commitment)[:, None], np.ones((n, 1), bool), one, one)
+        s = _State(
+            np.asarray(goals),
+            np.asarray(fault)[:, None],
+            np.asarray(ranges)[:, None, :],
+            np.asarray(location)[:, None],
+            np.asarray(commitment)[:, None],
+            np.ones((n, 1), bool),
+            one,
+            one,
+        )
         p = self.fast.ref_prefs(s)[:, 0]
         return np.zeros((n, self.model.k + 3)), p
 
@@ -153,10 +176,27 @@ class ExactCentral:
         k, z = self.model.k, self.model.z
         d = world.available & (prefs != k + 1)
         u = d.astype(np.int64) * self.nf + self.fault_digit[world.fault - 1]
-        a = world.assignment @ ((k + 1) ** np.arange(z - 1, -1, -1))
-        digits = [*(world.goals[:, j] for j in range(k)), a, *(u[:, i] for i in range(z))]
+        if self.policy.ndim == k + z:  # today's central model: one variable (a_i, d_i, f_i) per UAV
+            w = world.assignment * (2 * self.nf) + u
+            digits = [*(world.goals[:, j] for j in range(k)), *(w[:, i] for i in range(z))]
+        else:  # a cache solved when the assignment A was one variable: (g..., A, u_1..u_z)
+            a = world.assignment @ ((k + 1) ** np.arange(z - 1, -1, -1))
+            digits = [*(world.goals[:, j] for j in range(k)), a, *(u[:, i] for i in range(z))]
         idx = tuple(np.zeros_like(x) if self.policy.shape[v] == 1 else x for v, x in enumerate(digits))
         return self.actions[self.policy[idx]]
+
+
+class BasePlanner(Greedy):
+    """A rollout base policy on its own (FastModel.base_assign; greedy's preferences): for --base."""
+
+    def __init__(self, model: Model, fast: FastModel, base: str) -> None:
+        super().__init__(model, name=f"base {base}")
+        self.fast, self.base = fast, base
+
+    def assign(self, world: World, prefs: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """The base policy's joint assignment."""
+        s = _State.of(world)
+        return self.fast.base_assign(s, self.fast.greedy_keys(s), None, self.base)
 
 
 # ------------------------------------------------------------------------------------------- runs
@@ -214,8 +254,12 @@ def visited(model: Model, fast: FastModel, planner: Any, w0: World, seeds: np.nd
         out.append(w)
         prefs, mu = decide_batch(planner, w)
         w = fast.step(_State.of(w), prefs, mu, u[:, t]).world()
-    return World(*(np.concatenate([getattr(x, f) for x in out]) for f in
-                   ("goals", "assignment", "fault", "ranges", "location", "commitment", "available", "away_pref")))
+    return World(
+        *(
+            np.concatenate([getattr(x, f) for x in out])
+            for f in ("goals", "assignment", "fault", "ranges", "location", "commitment", "available", "away_pref")
+        )
+    )
 
 
 def mean_ci(x: np.ndarray) -> tuple[float, float]:
@@ -231,45 +275,83 @@ def bench(spec: str, args: argparse.Namespace) -> dict[str, Any]:
     l1, l1_arr = solved("level1", model, level1_key(model))
     fast = FastModel(model, l1_arr["prefs"], l1_arr["h_table"])
     row: dict[str, Any] = {
-        "config": spec, "z": model.z, "k": model.k, "q": model.q,
+        "config": spec,
+        "z": model.z,
+        "k": model.k,
+        "q": model.q,
         "level1": {kk: l1[kk] for kk in ("states", "lumped", "iterations", "seconds", "cpu_seconds", "peak_mib")},
     }
     planners: dict[str, Any] = {
         "greedy": Greedy(model),
-        "rollout": RolloutPlanner(model, l1_arr["prefs"], l1_arr["h_table"], horizon=args.horizon,
-                                  samples=args.samples, confidence=args.confidence),
+        "rollout": RolloutPlanner(
+            model,
+            l1_arr["prefs"],
+            l1_arr["h_table"],
+            horizon=args.horizon,
+            samples=args.samples,
+            confidence=args.confidence,
+            refine_samples=args.refine_samples,
+            refine_horizon=args.refine_horizon,
+            budget=None if args.budget_ms is None else args.budget_ms / 1e3,
+            base=args.base,
+        ),
     }
+    if args.base != "greedy":
+        planners["base"] = BasePlanner(model, fast, args.base)  # the base alone (JSON: base_vs_greedy)
     # exact level 2 where it fits: z <= 3 and k <= 3 (the lumped z = 3, k = 3 level 2 has 884,736 states)
     if model.z <= 3 and model.k <= 3:
         c, c_arr = solved("central", model, "l2-" + model.hash[:16])
-        row["central"] = {kk: c[kk] for kk in ("states", "lumped", "fault_blocks", "actions", "iterations",
-                                               "seconds", "cpu_seconds", "peak_mib")}
+        row["central"] = {
+            kk: c[kk]
+            for kk in (
+                "states",
+                "lumped",
+                "fault_blocks",
+                "actions",
+                "iterations",
+                "seconds",
+                "cpu_seconds",
+                "peak_mib",
+            )
+        }
         planners = {"exact": ExactCentral(model, fast, c_arr), **planners}
     else:
         row["central"] = {"states": model.n_central_states, "exact": "does not fit"}
     seeds = np.arange(args.episodes)
+    ro = planners["rollout"]
     for start in args.starts:
         w0 = start_world(model, start, seeds)
+        hits = ro.budget_hits
         costs = {name: closed_loop(model, fast, p, w0, seeds, args.epochs) for name, p in planners.items()}
         res: dict[str, Any] = {name: dict(zip(("mean", "ci95"), mean_ci(c), strict=True)) for name, c in costs.items()}
-        for ref in ("exact", "greedy"):
+        for ref in ("exact", "greedy", "base"):
             if ref in costs:
                 d = costs["rollout"] - costs[ref]
                 m, h = mean_ci(d)
                 res[f"rollout_vs_{ref}"] = {"diff": m, "ci95": h, "pct": round(100 * m / costs[ref].mean(), 2)}
+        if "base" in costs:
+            m, h = mean_ci(costs["base"] - costs["greedy"])
+            res["base_vs_greedy"] = {"diff": m, "ci95": h, "pct": round(100 * m / costs["greedy"].mean(), 2)}
+        res["budget_hits"] = ro.budget_hits - hits
         row[start] = res
     states = visited(model, fast, planners["greedy"], start_world(model, args.starts[-1], seeds[:10]), seeds[:10], 20)
     pick = np.random.default_rng(0).permutation(states.n)[: args.decisions]
     sample = states.take(pick)
+    hits = ro.budget_hits
     row["decision_ms"] = {name: latencies(p, sample, args.decisions) for name, p in planners.items()}
+    row["decision_ms"]["rollout"]["budget_hits"] = ro.budget_hits - hits
+    row["decision_ms"]["rollout"]["decisions"] = min(args.decisions, sample.n)
+    row["rollout_refined"] = ro.refined
     return row
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of docs/teams.md."""
-    out = ["| z | k | q | level-1 states (lumped) | L1 s | L1 MiB | central states | L2 s | L2 MiB | "
-           "rollout p50/p99 ms | start | exact | rollout | greedy | rollout - exact | rollout - greedy |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| z | k | q | level-1 states (lumped) | L1 s | L1 MiB | central states | L2 s | L2 MiB | "
+        "rollout p50/p99 ms | start | exact | rollout | greedy | rollout - exact | rollout - greedy |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         l1, c = r["level1"], r["central"]
         l2s = f"{c['seconds']:.0f}" if "seconds" in c else "-"
@@ -307,7 +389,11 @@ def main() -> None:
     p.add_argument("--decisions", type=int, default=200)
     p.add_argument("--horizon", type=int, default=10)
     p.add_argument("--samples", type=int, default=8)
-    p.add_argument("--confidence", type=float, default=1.0)
+    p.add_argument("--confidence", type=float, default=2.0)
+    p.add_argument("--refine-samples", type=int, default=0)
+    p.add_argument("--refine-horizon", type=int, default=None)
+    p.add_argument("--budget-ms", type=float, default=None)
+    p.add_argument("--base", default="greedy-partial", choices=list(BASES))
     p.add_argument("--starts", nargs="+", default=["nominal", "faults"], choices=["nominal", "faults"])
     p.add_argument("--json", action="store_true")
     p.add_argument("--worker", nargs=3, metavar=("KIND", "MODEL", "OUT"), help=argparse.SUPPRESS)
@@ -324,8 +410,19 @@ def main() -> None:
             rows.append(row)
             print(f"bench_scale: {spec} done in {row['bench_seconds']} s", file=sys.stderr, flush=True)
     load = os.getloadavg()
-    meta = {"load_avg": [round(x, 2) for x in load], "cpus": os.cpu_count(), "horizon": args.horizon,
-            "samples": args.samples, "confidence": args.confidence, "episodes": args.episodes, "epochs": args.epochs}
+    meta = {
+        "load_avg": [round(x, 2) for x in load],
+        "cpus": os.cpu_count(),
+        "horizon": args.horizon,
+        "samples": args.samples,
+        "confidence": args.confidence,
+        "refine_samples": args.refine_samples,
+        "refine_horizon": args.refine_horizon,
+        "budget_ms": args.budget_ms,
+        "base": args.base,
+        "episodes": args.episodes,
+        "epochs": args.epochs,
+    }
     if args.json:
         print(json.dumps({"meta": meta, "rows": rows}, indent=1))
     else:
