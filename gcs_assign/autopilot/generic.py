@@ -26,7 +26,7 @@ from gcs_assign.mavlink.commands import (
     cmd_set_standard_mode,
 )
 from gcs_assign.mavlink.link import mavlink
-from gcs_assign.mavlink.mission_transfer import MissionItem, _check_latlon, _deg_e7, same_mission
+from gcs_assign.mavlink.mission_transfer import MissionItem, _check_latlon, _deg_e7, same_mission, sweep_waypoints
 
 STANDARD_MODES: dict[str, int] = {
     "POSITION_HOLD": mavlink.MAV_STANDARD_MODE_POSITION_HOLD,
@@ -67,23 +67,7 @@ def plain_items(
                 z=float(alt_m),
             )
         )
-    for i, wp in enumerate(waypoints):
-        lat, lon = float(wp[0]), float(wp[1])
-        alt = float(wp[2]) if len(wp) > 2 else float(alt_m)
-        _check_latlon(lat, lon, f"waypoint {i}")
-        if not math.isfinite(alt):
-            raise ValueError(f"waypoint {i}: altitude must be finite, got {alt}")
-        items.append(
-            MissionItem(
-                command=mavlink.MAV_CMD_NAV_WAYPOINT,
-                frame=frame,
-                param4=math.nan,
-                x=_deg_e7(lat),
-                y=_deg_e7(lon),
-                z=alt,
-            )
-        )
-    return items
+    return items + sweep_waypoints(waypoints, alt_m, frame, yaw=math.nan)
 
 
 class Generic:

@@ -159,26 +159,43 @@ def waypoint_items(
         items.append(
             MissionItem(command=mavlink.MAV_CMD_NAV_TAKEOFF, frame=frame, x=_deg_e7(hlat), y=_deg_e7(hlon), z=altitude)
         )
+    items += sweep_waypoints(waypoints, altitude, frame, hold_s=hold_s, acceptance_m=acceptance_m)
+    if rtl_at_end:
+        items.append(MissionItem(command=mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=mavlink.MAV_FRAME_MISSION))
+    return items
+
+
+def sweep_waypoints(
+    waypoints: Iterable[Sequence[float]],
+    altitude: float,
+    frame: int,
+    *,
+    hold_s: float = 0.0,
+    acceptance_m: float = 0.0,
+    yaw: float = 0.0,
+) -> list[MissionItem]:
+    """The NAV_WAYPOINTs of a sweep, one per (lat, lon[, alt]) (alt defaults to `altitude`), each checked: the
+    loop every dialect's mission layout shares (ArduPilot's waypoint_items, the plain layout of PX4/generic)."""
+    out = []
     for i, wp in enumerate(waypoints):
         lat, lon = float(wp[0]), float(wp[1])
-        alt = float(wp[2]) if len(wp) > 2 else altitude
+        alt = float(wp[2]) if len(wp) > 2 else float(altitude)
         _check_latlon(lat, lon, f"waypoint {i}")
         if not math.isfinite(alt):
             raise ValueError(f"waypoint {i}: altitude must be finite, got {alt}")
-        items.append(
+        out.append(
             MissionItem(
                 command=mavlink.MAV_CMD_NAV_WAYPOINT,
                 frame=frame,
                 param1=hold_s,
                 param2=acceptance_m,
+                param4=yaw,
                 x=_deg_e7(lat),
                 y=_deg_e7(lon),
                 z=alt,
             )
         )
-    if rtl_at_end:
-        items.append(MissionItem(command=mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=mavlink.MAV_FRAME_MISSION))
-    return items
+    return out
 
 
 class _Transfer:
