@@ -234,7 +234,6 @@ class FastModel:
         rank = inv.reshape(dist.shape).astype(np.int64)
         self.nr = int(rank.max()) + 1
         self.rank_by_loc = np.ascontiguousarray(rank.T)  # (q, k)
-        self.i_tie = (z - 1 - np.arange(z))[None, :, None]
         self.j_tie = (k - 1 - np.arange(k))[None, None, :]
         self.n_uniforms = 3 * z + 2 * k
         # the key ((g nr + nr - 1 - rank) z + z - 1 - i) k + k - 1 - j split as g * key_g + key_loc[i, l, j]
@@ -245,7 +244,6 @@ class FastModel:
         self.chain_c0, self.chain_c1 = np.ascontiguousarray(cc[:, 0]), np.ascontiguousarray(cc[:, 1])
         self.return_prob = float(model.central.return_prob)
         self._uavs = np.arange(z)[None, :]
-        self._row_cache: dict[int, np.ndarray] = {}
         self._offset_cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         # fast paths of the simulation (the same values, fewer and smaller numpy operations)
         q = model.q
@@ -426,44 +424,10 @@ class FastModel:
         u = (s.available & (ref != self.k + 1)) * N_FAULTS + s.fault - 1
         return jg + self.h[mu, gidx, s.assignment, u].sum(axis=1)
 
-    def _rows(self, n: int) -> np.ndarray:
-        """(n, 1) row indices, cached per batch size."""
-        r = self._row_cache.get(n)
-        if r is None:
-            r = self._row_cache[n] = np.arange(n)[:, None]
-        return r
-
     def step(self, s: _State, prefs: np.ndarray, mu: np.ndarray, u: np.ndarray) -> _State:
-        """policies.simulate.Dynamics.step with all UAVs at once (same uniforms, same outcomes)."""
-        k, z = self.k, self.z
-        n = s.goals.shape[0]
-        rows = self._rows(n)
-        g, avail = s.goals, s.available
-        flying = avail & (mu > 0)
-        leaving = avail & (mu == 0) & ((prefs == k) | (prefs == k + 1))
-        j = np.maximum(mu - 1, 0)  # (N, z)
-        g_j = g[rows, j]
-        p = self.achieve[s.fault - 1] * s.ranges[rows, self._uavs, j] * ((g_j > 0) & flying)
-        ach_p = np.zeros((n, k + 1))
-        ach_p[rows, mu] = p  # distinct goals: no two flying UAVs write the same goal (mu = 0 writes 0)
-        achieved = u[:, 3 * z : 3 * z + k] < ach_p[:, 1:]
-        uc = u[:, 3 * z + k : 3 * z + 2 * k]
-        chained = (uc >= self.chain_c0[g]).astype(np.int64) + (uc >= self.chain_c1[g])  # inverse CDF, 3 values
-        new_g = np.where(achieved, 0, chained)
-        evolve = avail & ~leaving
-        nf = (u[:, 0 : 3 * z : 3, None] >= self.fault_cum[s.fault - 1]).sum(axis=2)
-        fault = np.where(evolve, nf + 1, s.fault)
-        location = np.where(flying, self.goal_region[j], np.where(leaving, self.model.base_region, s.location))
-        commitment = np.where(flying & (g_j > 0) & (new_g[rows, j] > 0), mu, 0)
-        back = ~avail & (u[:, 1 : 3 * z : 3] < self.return_prob)
-        fault = np.where(back & (s.away == k), 1, fault)
-        ranges = s.ranges
-        recharged = back & (s.away == k + 1)
-        if recharged.any():
-            ranges = np.where(recharged[:, :, None], 1, ranges)
-        # (range loss, u[:, 2::3], is a simulator stress option; the planner plans for the model)
-        away = np.where(leaving, prefs, np.where(back, k + 2, s.away))
-        return _State(new_g, fault, ranges, location, commitment, evolve | back, away, mu)
+        """policies.simulate.Dynamics.step with all UAVs at once (same uniforms, same outcomes; tested against
+        it): fast_step, which reads of the preferences only who leaves for service or charging."""
+        return self.fast_step(s, prefs, mu, u)
 
 
 class RolloutPlanner:

@@ -240,9 +240,14 @@ def test_fast_paths_are_the_plain_model(z: int) -> None:
     rng = np.random.default_rng(z)
     u = rng.random((w.n, fast.n_uniforms))
     u[:7, 0 : 3 * z : 3] = fast.fault_cum[np.isfinite(fast.fault_cum)][: 7 * z].reshape(7, z)  # on breakpoints
-    a, b = fast.step(s, full, mu, u), fast.fast_step(s, leave, mu, u)
-    for field in ("goals", "fault", "ranges", "location", "commitment", "available", "away", "assignment"):
-        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    # the simulator's own step (full preferences, cumulative-row fault draws) is the reference
+    one = dataclasses.replace(model, z=1)
+    dyn = dataclasses.replace(Dynamics.of(one, 0.0, np.zeros((model.n_uav_states, model.k + 3))), model=model)
+    a, b = dyn.step(w, np.where(s.available, full, s.away), mu, u), fast.fast_step(s, leave, mu, u)
+    for fa, fb in (("goals", "goals"), ("fault", "fault"), ("ranges", "ranges"), ("location", "location"),
+                   ("commitment", "commitment"), ("available", "available"), ("away_pref", "away"),
+                   ("assignment", "assignment")):  # fmt: skip
+        assert np.array_equal(getattr(a, fa), getattr(b, fb)), fa
 
 
 @pytest.mark.parametrize(
