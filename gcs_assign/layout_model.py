@@ -181,22 +181,14 @@ def demo_grid(k: int) -> tuple[int, int]:
 
 def team_policy(mission: Mission, cache: Path | None = None) -> object:
     """The station's policy look-up (gcs_assign.decide.PolicyLookup) for a team of any size: the mission's
-    artifact from `cache` (solved there by policies.artifacts.solve_to_dir if absent), else from the
-    station's cache (gcs_assign.provision). Beyond the exact level 2 that is a team artifact: level 1 exact,
-    the central level by multiagent rollout (policies.artifacts.TeamPolicies)."""
-    from policies.artifacts import ArtifactError, load_policies, solve_to_dir
+    artifact from `cache` (default: the station's cache), solved there if absent (gcs_assign.provision).
+    Beyond the exact level 2 that is a team artifact: level 1 exact, the central level by multiagent rollout
+    (policies.artifacts.TeamPolicies)."""
+    from gcs_assign.provision import obtain_policies
 
     if cache is None:
-        from gcs_assign.provision import obtain_policies
-
         return obtain_policies(mission)
-    model = mission_model(mission)
-    target = cache / f"policies-{model.hash[:16]}"
-    try:
-        return load_policies(target, expect_hash=model.hash)
-    except ArtifactError:
-        solve_to_dir(model, target)
-        return load_policies(target, expect_hash=model.hash)
+    return obtain_policies(mission, progress=None, say=lambda _s: None, cache=cache)
 
 
 def demo_team(vehicles: int, goals: int, out_dir: Path) -> tuple[Path, object]:

@@ -63,8 +63,10 @@ def obtain_policies(
     policies_dir: str | Path | None = None,
     progress: Callable[[str, int, float], None] | None = _stderr_progress,
     say: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    cache: Path | None = None,
 ) -> Any:
-    """Load `policies_dir` (checked against the mission's model hash), else the cache, else solve and cache."""
+    """Load `policies_dir` (checked against the mission's model hash), else the cache (`cache`, default the
+    station's cache_dir()), else solve and cache."""
     from policies.artifacts import ArtifactError, load_policies, solve_to_dir
 
     model = mission_model(mission)
@@ -73,7 +75,7 @@ def obtain_policies(
             return load_policies(policies_dir, expect_hash=model.hash)
         except ArtifactError as exc:
             raise ProvisionError(str(exc)) from exc
-    target = cache_dir() / model.hash
+    target = (cache_dir() if cache is None else cache) / model.hash
     if (target / "manifest.json").exists():
         try:
             pol = load_policies(target, expect_hash=model.hash)

@@ -140,12 +140,14 @@ def solve_model(model: Model, progress: Progress | None = None, parallel: bool =
 
     del parallel
     _check_states("uav", model.n_uav_states)  # fail before any work
-    blocks = on_fault_blocks(model)
-    if blocks and block_states(model) > MAX_BLOCK_STATES:
-        _check_states("central", model.n_central_states)
+    if central_method(model) != METHOD_EXACT:  # before any work; solve_to_dir writes a team artifact instead
+        raise ModelError(
+            "central level", block_states(model), f"too many fault-block states for the exact level 2 (limit "
+            f"{MAX_BLOCK_STATES:,}; multiagent rollout decides such teams)"
+        )  # fmt: skip
     with blas_threads(1):
         uav = solve_uav(model, cb("uav"))
-        return {"uav": uav, "central": solve_central(model, uav.bids, cb("central"), blocks=blocks)}
+        return {"uav": uav, "central": solve_central(model, uav.bids, cb("central"), blocks=on_fault_blocks(model))}
 
 
 def on_fault_blocks(model: Model) -> bool:

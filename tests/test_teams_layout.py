@@ -110,7 +110,7 @@ def test_demo_team_gives_a_station_policy_for_six_uavs(tmp_path: Path) -> None:
     assert sorted(busy) == [1, 2]  # both open goals flown, each by one UAV
     assert mu[4] == 0  # the severe UAV (camera dead) is not sent
     assert pol.method == "multiagent rollout"  # a team artifact: 6 UAVs are beyond the exact level 2
-    assert (next(tmp_path.glob("policies-*")) / "manifest.json").is_file()  # cached for the next run
+    assert (tmp_path / load_mission_model(mission_path).hash / "manifest.json").is_file()  # cached for the next run
 
 
 def test_solve_mission_derives_the_model_from_the_mission_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
