@@ -408,7 +408,7 @@ def load_policies(out_dir: str | Path, expect_hash: str | None = None, verify: b
         for key, default in ROLLOUT_SETTINGS.items():
             if type(central.get(key)) is not type(default):
                 raise ArtifactError(f"{mpath}: levels.central.{key}: missing or not a {type(default).__name__}")
-        team = {"uav_prefs.npy": ((n,), "|i1"), "central_h.npy": ((k + 1, 3**k, k + 1, 2 * 18), "<f8")}
+        team = {"uav_prefs.npy": ((n,), "|i1"), "central_h.npy": ((k + 1, 3**k, k + 1, 2 * N_FAULTS), "<f8")}
         return TeamPolicies(model, manifest, d, _load_arrays(d, files, team))
     if method != METHOD_EXACT:
         raise ArtifactError(f"{mpath}: levels.central.method {method!r} is not {METHOD_EXACT!r} or {METHOD_ROLLOUT!r}")

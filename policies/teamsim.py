@@ -44,7 +44,9 @@ def run_team_planner(
     """M episodes (seeds seed..seed+M-1; the start of policies.simulate.random_world, or a Table 3 case),
     one decision at a time and each timed in CPU time; the report of policies.simulate.run_planner."""
     model = pol.model
-    fast = team_fast_model(pol)
+    fast = getattr(planner, "fast", None)  # TeamPolicies.planner()'s: the same model and tables, built once
+    if fast is None or fast.model is not model:
+        fast = team_fast_model(pol)
     names = preference_names(model)
     seeds = np.arange(seed, seed + episodes)
     costs, ms, first = [], [], None
