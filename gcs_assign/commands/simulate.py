@@ -168,8 +168,8 @@ def text_summary(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def run_planner_report(args: argparse.Namespace) -> int:
-    """`--planner` / `--episodes` / `--start random`: the issue 14 planner report."""
+def run_planner_report(args: argparse.Namespace, pol: Any = None) -> int:
+    """`--planner` / `--episodes` / `--start random`: the issue 14 planner report (on `pol`, else loaded)."""
     from policies.baselines import PlannerError, make_planner
     from policies.simulate import run_planner
 
@@ -183,7 +183,7 @@ def run_planner_report(args: argparse.Namespace) -> int:
     from policies.artifacts import TeamPolicies
 
     try:
-        pol = load(args.policies, args.profile)
+        pol = load(args.policies, args.profile) if pol is None else pol
         team = isinstance(pol, TeamPolicies)
         name = args.planner or ("rollout" if team else "exact")  # what the artifact's central level is
         planner = make_planner(name, pol)
@@ -223,8 +223,10 @@ def run(args: argparse.Namespace) -> int:
     pol = load(args.policies, args.profile)
     if pol.model.z < 2:
         raise CommandError(f"model {pol.model.name} has {pol.model.z} UAV; the Table 3 cases need two or more")
-    if getattr(pol, "method", None) == "multiagent rollout":  # a team artifact: the planner report serves it
-        return run_planner_report(args)
+    from policies.artifacts import TeamPolicies
+
+    if isinstance(pol, TeamPolicies):  # a team artifact: the planner report serves it
+        return run_planner_report(args, pol)
     from policies.simulate import simulate_case
 
     result = simulate_case(
