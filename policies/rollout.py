@@ -259,16 +259,19 @@ class FastModel:
 
     # ------------------------------------------------------------------ policies
 
-    def ref_prefs(self, s: _State) -> np.ndarray:
-        """Level-1 preferences (N, z) of every UAV (the solved bids' best decision, eq. 18)."""
-        idx = (
+    def uav_index(self, s: _State) -> np.ndarray:
+        """Level-1 state index (N, z) of every UAV (eq. 13: fault, ranges, goals, location, commitment)."""
+        return (
             (s.fault - 1) * self.s_f
             + s.ranges @ self.s_r
             + (s.goals @ self.s_g)[:, None]
             + (s.location - 1) * self.s_l
             + s.commitment * self.s_c
         )
-        return self.pref_table[idx]
+
+    def ref_prefs(self, s: _State) -> np.ndarray:
+        """Level-1 preferences (N, z) of every UAV (the solved bids' best decision, eq. 18)."""
+        return self.pref_table[self.uav_index(s)]
 
     def greedy_keys(self, s: _State) -> np.ndarray:
         """policies.baselines.Greedy's pair key (N, z, k): priority, then nearer, then lower UAV, goal."""
@@ -352,14 +355,7 @@ class FastModel:
 
     def fast_cost(self, s: _State, mu: np.ndarray) -> np.ndarray:
         """cost(s, mu, ref_prefs(s)) (equal values) with the charge table and flat indices."""
-        idx = (
-            (s.fault - 1) * self.s_f
-            + s.ranges @ self.s_r
-            + (s.goals @ self.s_g)[:, None]
-            + (s.location - 1) * self.s_l
-            + s.commitment * self.s_c
-        )
-        away = self.charge_table[idx]
+        away = self.charge_table[self.uav_index(s)]
         jg = self.goal_cost_flat[self._goal_off + s.goals].sum(axis=1)
         a, b, c = self.h_strides
         hidx = mu * a + ((s.goals @ self.g_strides) * b)[:, None] + s.assignment * c + s.fault - 1

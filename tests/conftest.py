@@ -114,3 +114,12 @@ def _solve_once(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]
             os.environ.pop("GCS_ASSIGN_CACHE", None)
     _SOLVED.append((cache, policy))
     return cache, policy
+
+
+@pytest.fixture
+def state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A fresh control-state directory for the station's control files, and no token in the environment."""
+    folder = tmp_path / "state"
+    monkeypatch.setenv("GCS_ASSIGN_STATE_DIR", str(folder))
+    monkeypatch.delenv("GCS_ASSIGN_TOKEN", raising=False)
+    return folder

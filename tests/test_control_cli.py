@@ -20,14 +20,6 @@ def station() -> FakeStation:
 
 
 @pytest.fixture
-def state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "state"
-    monkeypatch.setenv("GCS_ASSIGN_STATE_DIR", str(folder))
-    monkeypatch.delenv("GCS_ASSIGN_TOKEN", raising=False)
-    return folder
-
-
-@pytest.fixture
 def server(station: FakeStation, state_dir: Path) -> Iterator[ControlServer]:
     srv = ControlServer(
         token=TOKEN, get_status=station.get_status, get_goals=station.get_goals, set_goal=station.set_goal

@@ -33,14 +33,6 @@ pytestmark = pytest.mark.timeout(60)
 
 
 @pytest.fixture
-def state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "state"
-    monkeypatch.setenv("GCS_ASSIGN_STATE_DIR", str(folder))
-    monkeypatch.delenv("GCS_ASSIGN_TOKEN", raising=False)
-    return folder
-
-
-@pytest.fixture
 def station() -> Station:
     """A real Station of the built-in mission on an in-memory link (no policy needed: it never decides here)."""
     return Station(default_mission(), None, Link(transport=MemoryTransport()))
